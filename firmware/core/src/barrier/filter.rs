@@ -1,0 +1,249 @@
+//! The closed-form safety filter of order r: (9) for r = 2, its higher-order form (19)/(20).
+//!
+//! For the active obstacle (the nearest, Sect. III-C) with barrier terms h and c(u):
+//!
+//! - D_track = D_u* ∪ D_δ₁: c(u*) ≥ 0 **or** h > δ₁ → u = u*;
+//! - D_⊥ (c(u*) < 0 **and** h ≤ δ₁) → u = Π_e u† + Π_e^⊥ u*.
+//!
+//! Because eᵀu† = −c_drift/μ_r, the filtered command is u* + λe with
+//! λ = −c(u*)/(μ_r‖e‖²): exactly the solution of the CBF-QP min ‖u − u*‖² s.t. c(u) ≥ 0
+//! (Remark 1), and it no longer divides by h. For r = 2 it is (9) term by term. The paper's text
+//! for r > 2 triggers the switch on "ḣ(u*) ≤ 0 ∨ h ≤ δ₁"; this filter uses the condition of (9)
+//! (∧), for which the r = 2 case is recovered and the QP equivalence holds — see docs/math.md.
+//!
+//! Above δ₁ the correction is scaled by the smooth junction σ(h) of [`blend`](super::blend), so
+//! the command is continuous in the state; for h ≤ δ₁, σ = 1 and the guarantee ḣ ≥ μ₂ z₂ᵀSz₂ ≥ 0
+//! holds.
+//!
+//! Degenerate input never panics and always yields a finite command, flagged in
+//! [`FilterFlags`]: a non-finite state gives u = 0; a non-finite u* is replaced by 0 before
+//! filtering; e ≈ 0 (on the obstacle's centre or axis, where c(u) does not depend on u) gives u*;
+//! finite input so large that the arithmetic overflows gives u = 0.
+
+use nalgebra::Vector3;
+
+use crate::barrier::blend::blend_weight;
+use crate::barrier::bounds::penetration_bound_m2;
+use crate::barrier::function::{BarrierTerms, Chain, ChainSums};
+use crate::barrier::gains::BarrierGains;
+use crate::barrier::obstacle::Obstacle;
+use crate::error::{non_negative, ParamError};
+use crate::real::{all_finite, Real};
+
+/// Conditions the filter met and handled; empty in normal operation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct FilterFlags(u8);
+
+impl FilterFlags {
+    /// The chain state had a NaN or infinite component; the command is zero.
+    pub const NON_FINITE_STATE: Self = Self(1);
+    /// The nominal command u* was not finite; it was replaced by zero.
+    pub const NON_FINITE_NOMINAL: Self = Self(2);
+    /// e ≈ 0: the vehicle is on the active obstacle's centre (or axis), the constraint has no
+    /// direction, and u* is passed through.
+    pub const DEGENERATE_OFFSET: Self = Self(4);
+    /// h ≤ 0 for the active obstacle: deep inside the clearance.
+    pub const H_NON_POSITIVE: Self = Self(8);
+    /// The finite input overflowed to a non-finite command; the command is zero.
+    pub const NON_FINITE_RESULT: Self = Self(16);
+
+    /// No flag set.
+    pub const fn empty() -> Self {
+        Self(0)
+    }
+
+    /// True if every flag of `other` is set.
+    pub const fn contains(self, other: Self) -> bool {
+        self.0 & other.0 == other.0
+    }
+
+    /// True if no flag is set.
+    pub const fn is_empty(self) -> bool {
+        self.0 == 0
+    }
+
+    /// The raw bits.
+    pub const fn bits(self) -> u8 {
+        self.0
+    }
+
+    fn insert(&mut self, other: Self) {
+        self.0 |= other.0;
+    }
+}
+
+/// What the filter saw for the active (nearest) obstacle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ActiveBarrier<T: Real> {
+    /// Index of the obstacle in the slice given to [`BarrierFilter::apply`].
+    pub index: usize,
+    /// h \[m²\].
+    pub h_m2: T,
+    /// h − δ \[m²\] (≥ 0 in the safe set).
+    pub h_minus_delta_m2: T,
+    /// ‖e‖: distance to the obstacle's centre or axis \[m\].
+    pub distance_m: T,
+    /// c(u*): the constraint at the nominal command.
+    pub c_nominal: T,
+    /// c(u): the constraint at the applied command (≥ 0 whenever h ≤ δ₁).
+    pub c_applied: T,
+    /// σ(h), the weight of the smooth junction (1 for h ≤ δ₁).
+    pub blend_weight: T,
+    /// Remark 4's bound on ‖e‖² implied by h ≥ δ at the current state: the squared distance
+    /// the certified level guarantees \[m²\].
+    pub guaranteed_distance_sq_m2: T,
+}
+
+/// Diagnostics of one filter step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FilterDiagnostics<T: Real> {
+    /// The active obstacle, if there is one and the state is finite.
+    pub active: Option<ActiveBarrier<T>>,
+    /// min over all obstacles of h \[m²\].
+    pub min_h_m2: Option<T>,
+    /// min over all obstacles of h − δ \[m²\].
+    pub min_h_minus_delta_m2: Option<T>,
+    /// True when the command differs from u* (the correction has a non-zero weight).
+    pub filter_active: bool,
+    /// Degenerate conditions met.
+    pub flags: FilterFlags,
+}
+
+/// The safe command and the diagnostics of one step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FilterOutput<T: Real> {
+    /// The command u applied to the chain's last integrator.
+    pub command: Vector3<T>,
+    /// What the filter saw.
+    pub diagnostics: FilterDiagnostics<T>,
+}
+
+/// The order-`R` filter: barrier coefficients and the smooth-junction band.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BarrierFilter<T: Real, const R: usize> {
+    gains: BarrierGains<T, R>,
+    blend_band_m2: T,
+}
+
+impl<T: Real, const R: usize> BarrierFilter<T, R> {
+    /// A filter with barrier coefficients `gains` and smooth-junction band `blend_band_m2` ≥ 0
+    /// (0 is the paper's hard switch at δ₁).
+    pub fn new(gains: BarrierGains<T, R>, blend_band_m2: T) -> Result<Self, ParamError> {
+        non_negative("blend_band_m2", blend_band_m2)?;
+        Ok(Self {
+            gains,
+            blend_band_m2,
+        })
+    }
+
+    /// The barrier coefficients.
+    pub fn gains(&self) -> &BarrierGains<T, R> {
+        &self.gains
+    }
+
+    /// The smooth-junction band b \[m²\].
+    pub fn blend_band_m2(&self) -> T {
+        self.blend_band_m2
+    }
+
+    /// One filter step: the safe command for chain state `z`, nominal command `u_nominal` and
+    /// the obstacles, with its diagnostics. Allocation-free, O(number of obstacles).
+    pub fn apply(
+        &self,
+        z: &Chain<T, R>,
+        u_nominal: Vector3<T>,
+        obstacles: &[Obstacle<T>],
+    ) -> FilterOutput<T> {
+        let mut flags = FilterFlags::empty();
+        if !z.iter().all(all_finite) {
+            flags.insert(FilterFlags::NON_FINITE_STATE);
+            return FilterOutput {
+                command: Vector3::zeros(),
+                diagnostics: FilterDiagnostics {
+                    active: None,
+                    min_h_m2: None,
+                    min_h_minus_delta_m2: None,
+                    filter_active: false,
+                    flags,
+                },
+            };
+        }
+        let u_star = if all_finite(&u_nominal) {
+            u_nominal
+        } else {
+            flags.insert(FilterFlags::NON_FINITE_NOMINAL);
+            Vector3::zeros()
+        };
+
+        // Nearest-active selection (Sect. III-C) and the minima over all obstacles.
+        let sums = ChainSums::new(&self.gains, z);
+        let mut nearest: Option<(usize, T, BarrierTerms<T>)> = None;
+        let mut min_h: Option<T> = None;
+        let mut min_margin: Option<T> = None;
+        for (i, obstacle) in obstacles.iter().enumerate() {
+            let terms = BarrierTerms::evaluate(&self.gains, &sums, obstacle, z);
+            let surface_gap_m = terms.offset_m.norm() - obstacle.clearance_m();
+            min_h = Some(min_opt(min_h, terms.h_m2));
+            min_margin = Some(min_opt(min_margin, terms.h_m2 - obstacle.delta_m2()));
+            if nearest.is_none_or(|(_, gap, _)| surface_gap_m < gap) {
+                nearest = Some((i, surface_gap_m, terms));
+            }
+        }
+
+        let mut command = u_star;
+        let mut filter_active = false;
+        let active = nearest.map(|(index, _, terms)| {
+            let obstacle = &obstacles[index];
+            let c_nominal = terms.constraint(&u_star);
+            let sigma = blend_weight(terms.h_m2, obstacle.delta1_m2(), self.blend_band_m2);
+            let e_sq = terms.offset_m.norm_squared();
+            if terms.h_m2 <= T::zero() {
+                flags.insert(FilterFlags::H_NON_POSITIVE);
+            }
+            if !(e_sq > T::default_epsilon()) {
+                flags.insert(FilterFlags::DEGENERATE_OFFSET);
+            } else if c_nominal < T::zero() && sigma > T::zero() {
+                // u = u* + σ λ e with λ = −c(u*)/(μ_r‖e‖²): Π_e u† + Π_e^⊥ u* for σ = 1.
+                let lambda = -c_nominal / (terms.mu_r * e_sq);
+                command = u_star + terms.offset_m * (sigma * lambda);
+                filter_active = true;
+            }
+            if !all_finite(&command) {
+                // Only finite input large enough to overflow gets here (u* itself is finite).
+                flags.insert(FilterFlags::NON_FINITE_RESULT);
+                command = Vector3::zeros();
+                filter_active = false;
+            }
+            let zeta = obstacle.shape().select(&sums.w).norm();
+            ActiveBarrier {
+                index,
+                h_m2: terms.h_m2,
+                h_minus_delta_m2: terms.h_m2 - obstacle.delta_m2(),
+                distance_m: e_sq.sqrt(),
+                c_nominal,
+                c_applied: terms.constraint(&command),
+                blend_weight: sigma,
+                guaranteed_distance_sq_m2: penetration_bound_m2(obstacle.delta_m2(), zeta),
+            }
+        });
+
+        FilterOutput {
+            command,
+            diagnostics: FilterDiagnostics {
+                active,
+                min_h_m2: min_h,
+                min_h_minus_delta_m2: min_margin,
+                filter_active,
+                flags,
+            },
+        }
+    }
+}
+
+#[inline]
+fn min_opt<T: Real>(current: Option<T>, x: T) -> T {
+    match current {
+        Some(m) if m <= x => m,
+        _ => x,
+    }
+}
