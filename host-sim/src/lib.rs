@@ -1,0 +1,9 @@
+//! # cbfly-sim
+//!
+//! The host side of cbfly: the plants the firmware flies (in `f64`), and the closed loops that
+//! run them. The simulator depends on the firmware's core only for the shared types it speaks
+//! (chain states, references); it never uses the controllers' insides to move a plant.
+//!
+//! - [`plant`]: the plants, each a pure `step(state, input, dt)`.
+
+pub mod plant;
