@@ -204,8 +204,8 @@ pub fn write_outputs(
         obstacles().map_err(|e| io::Error::new(io::ErrorKind::InvalidInput, e.to_string()))?;
     for o in obstacles.as_slice() {
         let c = o.center_ned_m();
-        map.circle((c.y, c.x), DELTA1_M2.sqrt(), "none", "#999999", true);
-        map.circle((c.y, c.x), DELTA_M2.sqrt(), "#bbbbbb", "#555555", false);
+        map.circle((c.y, c.x), o.delta1_m2().sqrt(), "none", "#999999", true);
+        map.circle((c.y, c.x), o.clearance_m(), "#bbbbbb", "#555555", false);
     }
     let reference: Vec<(f64, f64)> = samples
         .iter()
