@@ -71,6 +71,13 @@ pub enum ParamError {
         /// The field.
         field: &'static str,
     },
+    /// The value breaks a rule that the message states, e.g. "must be below max_thrust_n".
+    Invalid {
+        /// The field.
+        field: &'static str,
+        /// The rule it breaks.
+        reason: &'static str,
+    },
     /// A fixed-capacity table is full.
     TableFull {
         /// Its capacity.
@@ -86,7 +93,8 @@ impl ParamError {
             | ParamError::NotPositive { field, .. }
             | ParamError::Negative { field, .. }
             | ParamError::OutOfRange { field, .. }
-            | ParamError::Overflow { field } => field,
+            | ParamError::Overflow { field }
+            | ParamError::Invalid { field, .. } => field,
             ParamError::Mu1NotTwo { .. } => "mu[0]",
             ParamError::DeltaNotBelowDelta1 { .. } => "delta_m2",
             ParamError::MuAboveTheorem1Bound { .. } => "mu",
@@ -130,6 +138,7 @@ impl fmt::Display for ParamError {
                 "{field}: so large that a derived quantity (a derivative of the reference) \
                  would overflow"
             ),
+            ParamError::Invalid { field, reason } => write!(f, "{field}: {reason}"),
             ParamError::TableFull { capacity } => {
                 write!(f, "obstacles: the table is full ({capacity} entries)")
             }

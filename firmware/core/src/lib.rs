@@ -9,6 +9,9 @@
 //!   table, with parameter validation (Theorem 1, Remark 4, spacing (16)).
 //! - [`tracking`]: the second- and fourth-order tracking laws and the yaw law.
 //! - [`reference`]: references with exact derivatives up to snap, and the setpoint prefilter.
+//! - [`vehicle`]: the rigid-body state and quadrotor parameters.
+//! - [`control`]: the airframe controllers (point mass, unicycle, hierarchical and DFL
+//!   quadrotor) and the X-quad mixer.
 //!
 //! Equation numbers refer to "Safe trajectory tracking using closed-form controllers based on
 //! control barrier functions"; `docs/math.md` in the repository maps each one to its code.
@@ -16,10 +19,12 @@
 #![forbid(unsafe_code)]
 
 pub mod barrier;
+pub mod control;
 pub mod error;
 pub mod real;
 pub mod reference;
 pub mod tracking;
+pub mod vehicle;
 
 pub use nalgebra::Vector3;
 pub use real::Real;
