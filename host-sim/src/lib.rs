@@ -1,13 +1,22 @@
 //! # cbfly-sim
 //!
-//! The host side of cbfly: the plants the firmware flies (in `f64`), and the closed loops that
-//! run them. The simulator depends on the firmware's core only for the shared types it speaks
-//! (chain states, references); it never uses the controllers' insides to move a plant.
+//! The host side of cbfly: the plants the firmware flies (in `f64`), the scenarios, and the
+//! closed loops that run them and write their outputs. The simulator uses the firmware's core
+//! controllers as the firmware would (state in, command out); the plants are its own,
+//! independent models of the physics.
 //!
-//! - [`plant`]: the plants, each a pure `step(state, input, dt)`.
-//! - [`example1`]: the paper's Example 1 as a pure closed loop returning its samples.
-//! - [`svg`]: a small SVG plotter for the pictures of a run.
+//! - [`plant`]: the plants (point mass, unicycle, 6-DoF quadrotor), each a pure step.
+//! - [`scenario`]: TOML scenario files, validated with errors that name the field and line.
+//! - [`closed_loop`]: the in-process loops (`--transport inproc`), one record per tick.
+//! - [`summary`]: summary.json from the records.
+//! - [`output`]: trajectory.csv and the picture; [`svg`] and [`png`] draw it.
+//!
+//! The `cbfly-sim` binary (`src/main.rs`) is the command line around them.
 
-pub mod example1;
+pub mod closed_loop;
+pub mod output;
 pub mod plant;
+pub mod png;
+pub mod scenario;
+pub mod summary;
 pub mod svg;

@@ -1,0 +1,181 @@
+//! In-process closed loops (`--transport inproc`): the firmware's core controller and the
+//! simulator's plant stepped in one thread at the control rate, no MAVLink in between.
+//!
+//! Each airframe module builds its controller and plant from a [`Scenario`] (the same code
+//! validates the scenario when it is loaded) and runs the loop one tick at a time: sample the
+//! reference, read the plant's state as the firmware would see it, step the controller, apply
+//! its command to the plant for one control period. Every tick leaves one [`Record`].
+
+pub mod point_mass;
+pub mod quadrotor;
+pub mod unicycle;
+
+use cbfly_core::barrier::{FilterDiagnostics, Obstacle};
+use nalgebra::Vector3;
+
+use crate::scenario::{Airframe, FieldError, Scenario, ScenarioObstacle};
+
+/// One control tick of a run, at the start of the tick.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Record {
+    /// Time \[s\].
+    pub t_s: f64,
+    /// Position, world NED \[m\].
+    pub pos_ned_m: [f64; 3],
+    /// Velocity, world NED \[m/s\].
+    pub vel_ned_m_s: [f64; 3],
+    /// Reference position, world NED \[m\].
+    pub ref_pos_ned_m: [f64; 3],
+    /// Heading \[rad\].
+    pub yaw_rad: f64,
+    /// Reference heading \[rad\].
+    pub ref_yaw_rad: f64,
+    /// The filtered command at the end of the chain: acceleration \[m/s²\] for the
+    /// second-order airframes, snap \[m/s⁴\] for the DFL quadrotor; world NED.
+    pub command_ned: [f64; 3],
+    /// The nominal command u* (after its limit), same units.
+    pub nominal_ned: [f64; 3],
+    /// Index of the nearest obstacle (by distance to its surface), −1 without obstacles.
+    pub nearest_obstacle: i32,
+    /// Distance to the nearest obstacle's centre (axis for a cylinder) \[m\].
+    pub obstacle_distance_m: f64,
+    /// Distance to the nearest obstacle's surface (negative inside: a collision) \[m\].
+    pub surface_distance_m: f64,
+    /// min over obstacles of h − δ \[m²\] (the barrier value; ≥ 0 in the certified set).
+    pub min_h_minus_delta_m2: f64,
+    /// min over obstacles of h − δ₁ \[m²\].
+    pub min_h_minus_delta1_m2: f64,
+    /// Whether the filter changed the command.
+    pub filter_active: bool,
+    /// σ(h) of the active obstacle.
+    pub blend_weight: f64,
+    /// c(u) of the active obstacle at the applied command.
+    pub c_applied: f64,
+    /// h of the active obstacle \[m²\].
+    pub active_h_m2: f64,
+    /// ‖e‖ of the active obstacle \[m\].
+    pub active_distance_m: f64,
+    /// Collective thrust commanded \[N\] (quadrotors).
+    pub thrust_n: f64,
+    /// Tilt of the thrust axis from the vertical \[deg\] (quadrotors).
+    pub tilt_deg: f64,
+    /// Normalised motor commands (quadrotors).
+    pub motors: [f64; 4],
+    /// Forward speed \[m/s\] (unicycle) or ‖v‖ (others).
+    pub speed_m_s: f64,
+    /// Turn rate \[rad/s\] (unicycle).
+    pub turn_rate_rad_s: f64,
+    /// The airframe controller's flags (bits as in its module).
+    pub controller_flags: u32,
+    /// The filter's flags.
+    pub filter_flags: u8,
+    /// ‖u*‖ was cut to its limit.
+    pub nominal_limited: bool,
+    /// The mixer saturated (quadrotors).
+    pub saturated: bool,
+}
+
+impl Record {
+    /// ‖p − p_ref‖ \[m\].
+    pub fn tracking_error_m(&self) -> f64 {
+        let p = Vector3::from(self.pos_ned_m);
+        let r = Vector3::from(self.ref_pos_ned_m);
+        (p - r).norm()
+    }
+
+    /// Fills the filter and obstacle fields from the filter's diagnostics and the true
+    /// position.
+    pub fn set_safety(
+        &mut self,
+        diagnostics: &FilterDiagnostics<f64>,
+        obstacles: &[ScenarioObstacle],
+        pos_ned_m: &Vector3<f64>,
+    ) {
+        self.filter_active = diagnostics.filter_active;
+        self.filter_flags = diagnostics.flags.bits();
+        self.min_h_minus_delta_m2 = diagnostics.min_h_minus_delta_m2.unwrap_or(f64::INFINITY);
+        if let Some(a) = diagnostics.active {
+            self.blend_weight = a.blend_weight;
+            self.c_applied = a.c_applied;
+            self.active_h_m2 = a.h_m2;
+            self.active_distance_m = a.distance_m;
+        } else {
+            self.blend_weight = 0.0;
+            self.c_applied = f64::NAN;
+            self.active_h_m2 = f64::INFINITY;
+            self.active_distance_m = f64::INFINITY;
+        }
+        let (nearest, d, s, h1) = nearest_obstacle(obstacles, pos_ned_m);
+        self.nearest_obstacle = nearest;
+        self.obstacle_distance_m = d;
+        self.surface_distance_m = s;
+        self.min_h_minus_delta1_m2 = self.min_h_minus_delta_m2 + h1;
+    }
+}
+
+/// (index, distance to centre, distance to surface, δ − δ₁ of the barrier-minimising
+/// obstacle — an offset to turn h − δ into h − δ₁; 0 when there are none) for `pos_ned_m`.
+fn nearest_obstacle(
+    obstacles: &[ScenarioObstacle],
+    pos_ned_m: &Vector3<f64>,
+) -> (i32, f64, f64, f64) {
+    let mut best = (-1, f64::INFINITY, f64::INFINITY, 0.0);
+    for (i, o) in obstacles.iter().enumerate() {
+        let d = o.obstacle.offset(pos_ned_m).norm();
+        let s = d - o.radius_m;
+        if s < best.2 {
+            best = (
+                i as i32,
+                d,
+                s,
+                o.obstacle.delta_m2() - o.obstacle.delta1_m2(),
+            );
+        }
+    }
+    best
+}
+
+/// Builds the airframe's controller and plant once: refuses the scenario if any of its
+/// parameters is bad.
+pub fn validate(scenario: &Scenario) -> Result<(), FieldError> {
+    match scenario.airframe {
+        Airframe::PointMass => point_mass::PointMassLoop::new(scenario).map(|_| ()),
+        Airframe::Unicycle => unicycle::UnicycleLoop::new(scenario).map(|_| ()),
+        Airframe::QuadrotorHierarchical | Airframe::QuadrotorDfl => {
+            quadrotor::QuadrotorLoop::new(scenario).map(|_| ())
+        }
+    }
+}
+
+/// A closed loop that advances one control tick at a time.
+pub trait ClosedLoop {
+    /// Runs tick `k` (time k·dt): returns its record and advances the plant by dt.
+    fn tick(&mut self, k: usize) -> Record;
+}
+
+/// Runs the scenario's closed loop in process and returns every tick's record; `progress`
+/// is called with the fraction done about every 1% of the ticks.
+pub fn run(scenario: &Scenario, progress: &mut dyn FnMut(f64)) -> Result<Vec<Record>, FieldError> {
+    let mut lp: Box<dyn ClosedLoop> = match scenario.airframe {
+        Airframe::PointMass => Box::new(point_mass::PointMassLoop::new(scenario)?),
+        Airframe::Unicycle => Box::new(unicycle::UnicycleLoop::new(scenario)?),
+        Airframe::QuadrotorHierarchical | Airframe::QuadrotorDfl => {
+            Box::new(quadrotor::QuadrotorLoop::new(scenario)?)
+        }
+    };
+    let n = scenario.ticks;
+    let mut records = Vec::with_capacity(n + 1);
+    let every = (n / 100).max(1);
+    for k in 0..=n {
+        records.push(lp.tick(k));
+        if k % every == 0 {
+            progress(k as f64 / n.max(1) as f64);
+        }
+    }
+    Ok(records)
+}
+
+/// The obstacles of a scenario as the controller's slice (helper for the loops).
+pub fn obstacles(scenario: &Scenario) -> &[Obstacle<f64>] {
+    scenario.obstacle_slice()
+}

@@ -1,0 +1,107 @@
+//! Example 2's loop: the core's [`UnicycleController`] (DFL through the speed extension + PD +
+//! filter (9)) driving the simulator's unicycle (RK4), which applies the same speed and
+//! turn-rate limits as physical ones.
+
+use cbfly_core::control::unicycle::{
+    SpeedCompensator, UnicycleController, UnicycleLimits, UnicyclePose,
+};
+use cbfly_core::reference::Reference;
+use nalgebra::Vector3;
+
+use super::point_mass::second_order_parts;
+use super::{ClosedLoop, Record};
+use crate::plant::unicycle::{Unicycle, UnicycleInput, UnicycleParams, UnicycleState};
+use crate::scenario::{FieldError, Scenario};
+
+/// The unicycle closed loop.
+pub struct UnicycleLoop<'a> {
+    scenario: &'a Scenario,
+    controller: UnicycleController<f64>,
+    compensator: SpeedCompensator<f64>,
+    plant: Unicycle,
+    state: UnicycleState,
+    substeps: usize,
+}
+
+impl<'a> UnicycleLoop<'a> {
+    /// Builds the controller and the plant from the scenario.
+    pub fn new(scenario: &'a Scenario) -> Result<Self, FieldError> {
+        let (tracking, filter, limit) = second_order_parts(scenario)?;
+        let section = scenario
+            .file
+            .unicycle
+            .as_ref()
+            .ok_or_else(|| FieldError::missing("unicycle", "for airframe unicycle"))?;
+        let controller = UnicycleController::new(
+            tracking,
+            filter,
+            UnicycleLimits {
+                min_speed_m_s: section.min_speed_m_s,
+                max_speed_m_s: section.max_speed_m_s,
+                max_turn_rate_rad_s: section.max_turn_rate_rad_s,
+                max_nominal_accel_m_s2: limit,
+            },
+        )
+        .map_err(|e| FieldError::from_param("unicycle", e, &[]))?;
+        let plant = Unicycle::new(UnicycleParams {
+            max_speed_m_s: Some(section.max_speed_m_s),
+            max_turn_rate_rad_s: Some(section.max_turn_rate_rad_s),
+        })
+        .map_err(|e| FieldError::new(format!("unicycle.{}", e.field), e.reason))?;
+        let init = &scenario.file.initial;
+        let heading = init.yaw_rad;
+        // The initial speed is the initial velocity's component along the heading.
+        let v0 = Vector3::from(init.vel_ned_m_s);
+        let speed0 = v0.x * heading.cos() + v0.y * heading.sin();
+        Ok(Self {
+            scenario,
+            controller,
+            compensator: SpeedCompensator::new(speed0),
+            plant,
+            state: UnicycleState::new(init.pos_ned_m[0], init.pos_ned_m[1], heading),
+            substeps: scenario.file.run.physics_substeps as usize,
+        })
+    }
+}
+
+impl ClosedLoop for UnicycleLoop<'_> {
+    fn tick(&mut self, k: usize) -> Record {
+        let s = self.scenario;
+        let t_s = k as f64 * s.dt_s;
+        let r = s.reference.sample(t_s);
+        let pose = UnicyclePose {
+            pos_ned_m: self.state.pos_ned_m(),
+            heading_rad: self.state.heading_rad,
+        };
+        let z = UnicycleController::chain(&pose, &self.compensator);
+        let out =
+            self.controller
+                .step(&mut self.compensator, &pose, &r, s.obstacle_slice(), s.dt_s);
+        let input = UnicycleInput {
+            speed_m_s: out.speed_m_s,
+            turn_rate_rad_s: out.turn_rate_rad_s,
+        };
+        let mut rec = Record {
+            t_s,
+            pos_ned_m: z[0].into(),
+            vel_ned_m_s: z[1].into(),
+            ref_pos_ned_m: [r.pos_ned_m.x, r.pos_ned_m.y, 0.0],
+            yaw_rad: pose.heading_rad,
+            ref_yaw_rad: r.yaw_rad,
+            command_ned: out.accel_ned_m_s2.into(),
+            speed_m_s: out.speed_m_s,
+            turn_rate_rad_s: out.turn_rate_rad_s,
+            controller_flags: u32::from(out.flags.bits()),
+            nominal_limited: out
+                .flags
+                .contains(cbfly_core::control::unicycle::UnicycleFlags::NOMINAL_LIMITED),
+            ..Record::default()
+        };
+        rec.set_safety(&out.filter, &s.obstacles, &z[0]);
+        let h = s.dt_s / self.substeps as f64;
+        for _ in 0..self.substeps {
+            self.state = self.plant.step(&self.state, &input, h);
+        }
+        rec
+    }
+}

@@ -1,0 +1,506 @@
+//! Scenarios: TOML files that say what flies, along which reference, past which obstacles,
+//! with which parameters (`host-sim/scenarios/*.toml`; the format is in docs/scenarios.md).
+//!
+//! Loading checks everything before anything runs: the TOML syntax, the schema (unknown keys
+//! are refused), the keys the airframe needs, and every parameter through the same validation
+//! the firmware's core applies. A refused file gives one [`ScenarioError`] naming the file, the
+//! line, the field's dotted path and the rule it breaks, e.g.
+//! `example4.toml:31: obstacles[1].radius_m: must be > 0 (got -0.5)`.
+
+pub mod locate;
+pub mod schema;
+
+use std::fmt;
+use std::path::Path;
+
+use cbfly_core::barrier::{Obstacle, ObstacleTable, ParamError};
+use cbfly_core::reference::ellipse::Ellipse;
+use cbfly_core::reference::helix::Helix;
+use cbfly_core::reference::hold::Hold;
+use cbfly_core::reference::yaw::YawMode;
+use cbfly_core::reference::{Reference, ReferenceSample};
+use nalgebra::Vector3;
+
+pub use schema::ScenarioFile;
+
+/// Capacity of the obstacle table (the firmware's, too).
+pub const MAX_OBSTACLES: usize = 32;
+
+/// A scenario that was refused.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScenarioError {
+    /// The file (or `<string>`).
+    pub file: String,
+    /// 1-based line of the field, when it could be located.
+    pub line: Option<usize>,
+    /// Dotted path of the field, e.g. `obstacles[1].radius_m`.
+    pub path: String,
+    /// What is wrong.
+    pub message: String,
+}
+
+impl fmt::Display for ScenarioError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.line {
+            Some(line) => write!(f, "{}:{}: {}: {}", self.file, line, self.path, self.message),
+            None => write!(f, "{}: {}: {}", self.file, self.path, self.message),
+        }
+    }
+}
+
+impl std::error::Error for ScenarioError {}
+
+/// A field-level error before the line is known: the dotted path and the message.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FieldError {
+    /// Dotted path, e.g. `barrier.delta_m2`.
+    pub path: String,
+    /// What is wrong.
+    pub message: String,
+}
+
+impl FieldError {
+    /// An error at `path`.
+    pub fn new(path: impl Into<String>, message: impl Into<String>) -> Self {
+        Self {
+            path: path.into(),
+            message: message.into(),
+        }
+    }
+
+    /// A core parameter error inside the table `section`; the core's field name is mapped
+    /// through `rename` (core name → scenario key) and appended to the section.
+    pub fn from_param(section: &str, e: ParamError, rename: &[(&str, &str)]) -> Self {
+        let field = e.field();
+        let key = rename
+            .iter()
+            .find(|(core, _)| *core == field)
+            .map_or(field, |(_, key)| key);
+        let path = if section.is_empty() {
+            key.to_string()
+        } else {
+            format!("{section}.{key}")
+        };
+        // The core's message starts with its own field name; drop it for the mapped path.
+        let text = e.to_string();
+        let message = text
+            .strip_prefix(field)
+            .and_then(|m| m.strip_prefix(": "))
+            .unwrap_or(&text)
+            .to_string();
+        Self { path, message }
+    }
+
+    /// The same message at another path.
+    pub fn with_path(mut self, path: String) -> Self {
+        self.path = path;
+        self
+    }
+
+    /// "required for this airframe / kind".
+    pub fn missing(path: impl Into<String>, context: &str) -> Self {
+        Self::new(path, format!("required {context}"))
+    }
+}
+
+/// The airframes (design.md §4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Airframe {
+    /// Double integrator, PD + filter r = 2 (Example 1).
+    PointMass,
+    /// Unicycle, DFL to double integrators + r = 2 (Example 2).
+    Unicycle,
+    /// Quadrotor, outer r = 2 filter + geometric attitude loop (Example 3).
+    QuadrotorHierarchical,
+    /// Quadrotor, 4th-order tracking + r = 4 barrier (20) + DFL (Example 4).
+    QuadrotorDfl,
+}
+
+impl Airframe {
+    /// The scenario file's name for it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Airframe::PointMass => "point-mass",
+            Airframe::Unicycle => "unicycle",
+            Airframe::QuadrotorHierarchical => "quadrotor-hierarchical",
+            Airframe::QuadrotorDfl => "quadrotor-dfl",
+        }
+    }
+
+    fn parse(s: &str) -> Option<Self> {
+        [
+            Airframe::PointMass,
+            Airframe::Unicycle,
+            Airframe::QuadrotorHierarchical,
+            Airframe::QuadrotorDfl,
+        ]
+        .into_iter()
+        .find(|a| a.name() == s)
+    }
+
+    /// True for the two quadrotor airframes.
+    pub fn is_quadrotor(self) -> bool {
+        matches!(
+            self,
+            Airframe::QuadrotorHierarchical | Airframe::QuadrotorDfl
+        )
+    }
+}
+
+/// The reference of a scenario.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ScenarioReference {
+    /// An ellipse.
+    Ellipse(Ellipse<f64>),
+    /// A helix.
+    Helix(Helix<f64>),
+    /// A fixed point.
+    Hold(Hold<f64>),
+}
+
+impl Reference<f64> for ScenarioReference {
+    fn sample(&self, t_s: f64) -> ReferenceSample<f64> {
+        match self {
+            ScenarioReference::Ellipse(r) => r.sample(t_s),
+            ScenarioReference::Helix(r) => r.sample(t_s),
+            ScenarioReference::Hold(r) => r.sample(t_s),
+        }
+    }
+}
+
+/// An obstacle with its physical radius.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScenarioObstacle {
+    /// The barrier's obstacle (centre, shape, δ, δ₁).
+    pub obstacle: Obstacle<f64>,
+    /// Physical radius: a sample closer than this is a collision \[m\].
+    pub radius_m: f64,
+}
+
+/// A validated scenario: the file as read plus the objects every airframe shares.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    /// The file as read.
+    pub file: ScenarioFile,
+    /// The airframe.
+    pub airframe: Airframe,
+    /// Control period \[s\].
+    pub dt_s: f64,
+    /// Number of control ticks.
+    pub ticks: usize,
+    /// Ticks per trajectory.csv row.
+    pub csv_every: usize,
+    /// The reference.
+    pub reference: ScenarioReference,
+    /// The obstacles, in file order.
+    pub obstacles: Vec<ScenarioObstacle>,
+    /// The obstacle table the controller sees.
+    pub table: ObstacleTable<f64, MAX_OBSTACLES>,
+    /// Warnings (e.g. the spacing condition (16) in its corrected form).
+    pub warnings: Vec<String>,
+}
+
+impl Scenario {
+    /// Reads and validates a scenario file.
+    pub fn load(path: &Path) -> Result<Self, ScenarioError> {
+        let file = path.display().to_string();
+        let source = std::fs::read_to_string(path).map_err(|e| ScenarioError {
+            file: file.clone(),
+            line: None,
+            path: String::new(),
+            message: format!("cannot read: {e}"),
+        })?;
+        Self::from_toml(&source, &file)
+    }
+
+    /// Parses and validates scenario text; `file` names it in errors.
+    pub fn from_toml(source: &str, file: &str) -> Result<Self, ScenarioError> {
+        let raw: ScenarioFile = toml::from_str(source).map_err(|e| {
+            let offset = e.span().map(|s| s.start);
+            let path = offset
+                .and_then(|o| locate::path_at_offset(source, o))
+                .unwrap_or_default();
+            // serde names the key in "missing field `x`" / "unknown field `x`" messages.
+            let message = e.message().trim().to_string();
+            let path = match (path.is_empty(), backticked(&message)) {
+                (true, Some(key)) => key,
+                (false, Some(key)) if message.starts_with("missing field") => {
+                    format!("{path}.{key}")
+                }
+                (false, Some(key)) if message.starts_with("unknown field") => {
+                    // The span covers the unknown key itself, whose path is already `path`.
+                    if path.ends_with(&key) {
+                        path
+                    } else {
+                        format!("{path}.{key}")
+                    }
+                }
+                _ => path,
+            };
+            ScenarioError {
+                file: file.to_string(),
+                line: offset.map(|o| locate::line_of_offset(source, o)),
+                path,
+                message,
+            }
+        })?;
+        Self::validate(raw).map_err(|e| ScenarioError {
+            file: file.to_string(),
+            line: locate::line_of_path(source, &e.path),
+            path: e.path,
+            message: e.message,
+        })
+    }
+
+    fn validate(file: ScenarioFile) -> Result<Self, FieldError> {
+        let airframe = Airframe::parse(&file.airframe).ok_or_else(|| {
+            FieldError::new(
+                "airframe",
+                format!(
+                    "unknown airframe {:?}; expected point-mass, unicycle, \
+                     quadrotor-hierarchical or quadrotor-dfl",
+                    file.airframe
+                ),
+            )
+        })?;
+        let run = &file.run;
+        positive_finite("run.duration_s", run.duration_s)?;
+        positive_finite("run.control_rate_hz", run.control_rate_hz)?;
+        positive_finite("run.csv_rate_hz", run.csv_rate_hz)?;
+        if run.physics_substeps == 0 || run.physics_substeps > 1000 {
+            return Err(FieldError::new(
+                "run.physics_substeps",
+                "must be in 1..=1000",
+            ));
+        }
+        let dt_s = 1.0 / run.control_rate_hz;
+        let ticks_f = (run.duration_s / dt_s).round();
+        if ticks_f > 1e9 {
+            return Err(FieldError::new(
+                "run.duration_s",
+                "more than 1e9 control ticks",
+            ));
+        }
+        if run.csv_rate_hz > run.control_rate_hz {
+            return Err(FieldError::new(
+                "run.csv_rate_hz",
+                "must not exceed run.control_rate_hz",
+            ));
+        }
+        let csv_every = (run.control_rate_hz / run.csv_rate_hz).round().max(1.0) as usize;
+        let reference = build_reference(&file.reference)?;
+        let (obstacles, table, warnings) = build_obstacles(&file)?;
+        if !(file.evaluation.settle_s >= 0.0) || !file.evaluation.settle_s.is_finite() {
+            return Err(FieldError::new(
+                "evaluation.settle_s",
+                "must be a finite number >= 0",
+            ));
+        }
+        for (i, x) in file.initial.pos_ned_m.iter().enumerate() {
+            finite(&format!("initial.pos_ned_m[{i}]"), *x)?;
+        }
+        for (i, x) in file.initial.vel_ned_m_s.iter().enumerate() {
+            finite(&format!("initial.vel_ned_m_s[{i}]"), *x)?;
+        }
+        finite("initial.yaw_rad", file.initial.yaw_rad)?;
+        let scenario = Self {
+            airframe,
+            dt_s,
+            ticks: ticks_f as usize,
+            csv_every,
+            reference,
+            obstacles,
+            table,
+            warnings,
+            file,
+        };
+        // The airframe's own sections: build its controller and plant once, here, so that a
+        // bad parameter is refused before the run.
+        crate::closed_loop::validate(&scenario)?;
+        Ok(scenario)
+    }
+
+    /// The scenario's name.
+    pub fn name(&self) -> &str {
+        &self.file.name
+    }
+
+    /// The obstacles as the controller's slice.
+    pub fn obstacle_slice(&self) -> &[Obstacle<f64>] {
+        self.table.as_slice()
+    }
+}
+
+fn backticked(message: &str) -> Option<String> {
+    let start = message.find('`')? + 1;
+    let len = message[start..].find('`')?;
+    Some(message[start..start + len].to_string())
+}
+
+/// `x` must be finite.
+pub fn finite(path: &str, x: f64) -> Result<f64, FieldError> {
+    if x.is_finite() {
+        Ok(x)
+    } else {
+        Err(FieldError::new(path, "must be a finite number"))
+    }
+}
+
+/// `x` must be finite and > 0.
+pub fn positive_finite(path: &str, x: f64) -> Result<f64, FieldError> {
+    if x.is_finite() && x > 0.0 {
+        Ok(x)
+    } else {
+        Err(FieldError::new(
+            path,
+            format!("must be a finite number > 0 (got {x})"),
+        ))
+    }
+}
+
+/// A required option.
+pub fn required<T: Copy>(value: Option<T>, path: &str, context: &str) -> Result<T, FieldError> {
+    value.ok_or_else(|| FieldError::missing(path, context))
+}
+
+fn vec3(v: [f64; 3]) -> Vector3<f64> {
+    Vector3::new(v[0], v[1], v[2])
+}
+
+fn build_reference(r: &schema::ReferenceSection) -> Result<ScenarioReference, FieldError> {
+    let context = format!("for reference kind {:?}", r.kind);
+    let yaw = match r.yaw.as_str() {
+        "fixed" => YawMode::Fixed(r.yaw_rad),
+        "tangent" => YawMode::Tangent {
+            offset_rad: r.yaw_rad,
+        },
+        other => {
+            return Err(FieldError::new(
+                "reference.yaw",
+                format!("unknown yaw mode {other:?}; expected \"fixed\" or \"tangent\""),
+            ))
+        }
+    };
+    let center = vec3(required(
+        r.center_ned_m,
+        "reference.center_ned_m",
+        &context,
+    )?);
+    let rename = [
+        ("center_ned_m", "center_ned_m"),
+        ("a_m", "semi_axis_north_m"),
+        ("b_m", "semi_axis_east_m"),
+        ("pos_ned_m", "center_ned_m"),
+    ];
+    match r.kind.as_str() {
+        "ellipse" => Ellipse::new(
+            center,
+            required(r.semi_axis_north_m, "reference.semi_axis_north_m", &context)?,
+            required(r.semi_axis_east_m, "reference.semi_axis_east_m", &context)?,
+            required(r.omega_rad_s, "reference.omega_rad_s", &context)?,
+            r.phase_rad,
+            yaw,
+        )
+        .map(ScenarioReference::Ellipse)
+        .map_err(|e| FieldError::from_param("reference", e, &rename)),
+        "helix" => Helix::new(
+            center,
+            required(r.radius_m, "reference.radius_m", &context)?,
+            required(r.omega_rad_s, "reference.omega_rad_s", &context)?,
+            r.phase_rad,
+            required(r.down_rate_m_s, "reference.down_rate_m_s", &context)?,
+            yaw,
+        )
+        .map(ScenarioReference::Helix)
+        .map_err(|e| FieldError::from_param("reference", e, &rename)),
+        "hold" => Hold::new(center, r.yaw_rad)
+            .map(ScenarioReference::Hold)
+            .map_err(|e| FieldError::from_param("reference", e, &rename)),
+        other => Err(FieldError::new(
+            "reference.kind",
+            format!("unknown reference {other:?}; expected \"ellipse\", \"helix\" or \"hold\""),
+        )),
+    }
+}
+
+type Obstacles = (
+    Vec<ScenarioObstacle>,
+    ObstacleTable<f64, MAX_OBSTACLES>,
+    Vec<String>,
+);
+
+fn build_obstacles(file: &ScenarioFile) -> Result<Obstacles, FieldError> {
+    let mut list = Vec::new();
+    let mut table = ObstacleTable::new();
+    if file.obstacles.len() > MAX_OBSTACLES {
+        return Err(FieldError::new(
+            format!("obstacles[{MAX_OBSTACLES}]"),
+            format!("at most {MAX_OBSTACLES} obstacles"),
+        ));
+    }
+    for (i, o) in file.obstacles.iter().enumerate() {
+        let at = format!("obstacles[{i}]");
+        let delta = match o.delta_m2 {
+            Some(d) => d,
+            None => required(
+                file.barrier.delta_m2,
+                &format!("{at}.delta_m2"),
+                "(here or as barrier.delta_m2)",
+            )?,
+        };
+        let delta1 = match o.delta1_m2 {
+            Some(d) => d,
+            None => required(
+                file.barrier.delta1_m2,
+                &format!("{at}.delta1_m2"),
+                "(here or as barrier.delta1_m2)",
+            )?,
+        };
+        // Name the key the value came from: the obstacle's own, or the barrier default.
+        let delta_at = if o.delta_m2.is_some() {
+            at.clone()
+        } else {
+            "barrier".into()
+        };
+        let delta1_at = if o.delta1_m2.is_some() {
+            at.clone()
+        } else {
+            "barrier".into()
+        };
+        let center = vec3(o.center_ned_m);
+        let obstacle = match o.kind.as_str() {
+            "sphere" => Obstacle::sphere(center, delta, delta1),
+            "cylinder" => Obstacle::vertical_cylinder(center, delta, delta1),
+            other => {
+                return Err(FieldError::new(
+                    format!("{at}.kind"),
+                    format!("unknown obstacle kind {other:?}; expected \"sphere\" or \"cylinder\""),
+                ))
+            }
+        }
+        .map_err(|e| match e.field() {
+            "delta1_m2" => FieldError::from_param(&delta1_at, e, &[]),
+            "delta_m2" => FieldError::from_param(&delta_at, e, &[]),
+            _ => FieldError::from_param(&at, e, &[]),
+        })?;
+        positive_finite(&format!("{at}.radius_m"), o.radius_m)?;
+        table
+            .push(obstacle)
+            .map_err(|e| FieldError::from_param(&at, e, &[]))?;
+        list.push(ScenarioObstacle {
+            obstacle,
+            radius_m: o.radius_m,
+        });
+    }
+    let warnings = table
+        .spacing_violations(file.barrier.blend_band_m2.max(0.0))
+        .map(|w| {
+            format!(
+                "obstacles[{}] and obstacles[{}] are too close for their basins to be disjoint \
+                 (docs/math.md, spacing (16))",
+                w.first, w.second
+            )
+        })
+        .collect();
+    Ok((list, table, warnings))
+}

@@ -1,0 +1,277 @@
+//! The scenario file's schema, as serde reads it. Every table refuses unknown keys, so a typo
+//! is an error that names the key and its line rather than a silently ignored setting. Which
+//! keys an airframe needs is checked afterwards, in [`super::build`].
+
+use serde::Deserialize;
+
+/// A whole scenario file.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioFile {
+    /// Short name; the default output directory is `out/<name>/`.
+    pub name: String,
+    /// One line for humans.
+    #[serde(default)]
+    pub description: String,
+    /// `point-mass`, `unicycle`, `quadrotor-hierarchical` or `quadrotor-dfl`.
+    pub airframe: String,
+    /// Timing of the run.
+    pub run: RunSection,
+    /// The reference trajectory.
+    pub reference: ReferenceSection,
+    /// The initial state.
+    pub initial: InitialSection,
+    /// The tracking law.
+    pub tracking: TrackingSection,
+    /// The barrier filter.
+    pub barrier: BarrierSection,
+    /// The obstacles.
+    #[serde(default)]
+    pub obstacles: Vec<ObstacleSection>,
+    /// The quadrotor's physics (quadrotor airframes).
+    pub vehicle: Option<VehicleSection>,
+    /// The quadrotor's guards (quadrotor airframes).
+    pub guards: Option<GuardsSection>,
+    /// The attitude loop (hierarchical quadrotor).
+    pub attitude: Option<AttitudeSection>,
+    /// The unicycle's limits.
+    pub unicycle: Option<UnicycleSection>,
+    /// How the run is judged.
+    #[serde(default)]
+    pub evaluation: EvaluationSection,
+}
+
+/// `[run]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunSection {
+    /// Simulated duration \[s\].
+    pub duration_s: f64,
+    /// Control rate \[Hz\] (one tick per control period).
+    #[serde(default = "default_rate_hz")]
+    pub control_rate_hz: f64,
+    /// Physics integration steps per control period.
+    #[serde(default = "default_substeps")]
+    pub physics_substeps: u32,
+    /// Rows per second in trajectory.csv.
+    #[serde(default = "default_csv_rate_hz")]
+    pub csv_rate_hz: f64,
+}
+
+fn default_rate_hz() -> f64 {
+    1000.0
+}
+fn default_substeps() -> u32 {
+    1
+}
+fn default_csv_rate_hz() -> f64 {
+    100.0
+}
+
+/// `[reference]`: `kind` selects which of the other keys are needed.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReferenceSection {
+    /// `ellipse`, `helix` or `hold`.
+    pub kind: String,
+    /// Centre (ellipse, helix) or the held point (hold), world NED \[m\].
+    pub center_ned_m: Option<[f64; 3]>,
+    /// Ellipse semi-axis along north \[m\].
+    pub semi_axis_north_m: Option<f64>,
+    /// Ellipse semi-axis along east \[m\].
+    pub semi_axis_east_m: Option<f64>,
+    /// Helix radius \[m\].
+    pub radius_m: Option<f64>,
+    /// Angular rate along the path \[rad/s\].
+    pub omega_rad_s: Option<f64>,
+    /// Phase at t = 0 \[rad\].
+    #[serde(default)]
+    pub phase_rad: f64,
+    /// Helix vertical rate, positive down \[m/s\] (negative climbs).
+    pub down_rate_m_s: Option<f64>,
+    /// `fixed` (heading `yaw_rad`) or `tangent` (along the path, plus `yaw_rad`).
+    #[serde(default = "default_yaw")]
+    pub yaw: String,
+    /// The fixed heading, or the offset from the tangent \[rad\].
+    #[serde(default)]
+    pub yaw_rad: f64,
+}
+
+fn default_yaw() -> String {
+    "fixed".to_string()
+}
+
+/// `[initial]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InitialSection {
+    /// Position, world NED \[m\].
+    pub pos_ned_m: [f64; 3],
+    /// Velocity, world NED \[m/s\] (the unicycle uses its norm along the heading).
+    #[serde(default)]
+    pub vel_ned_m_s: [f64; 3],
+    /// Heading \[rad\].
+    #[serde(default)]
+    pub yaw_rad: f64,
+}
+
+/// `[tracking]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrackingSection {
+    /// k_p of the second-order law \[1/s²\].
+    pub kp: Option<f64>,
+    /// k_d of the second-order law \[1/s\].
+    pub kd: Option<f64>,
+    /// The DFL law's four real poles λ (at −λ) \[rad/s\].
+    pub poles_rad_s: Option<[f64; 4]>,
+    /// The heading law's double pole \[rad/s\].
+    #[serde(default = "default_yaw_lambda")]
+    pub yaw_lambda_rad_s: f64,
+    /// Limit on ‖u*‖ before the filter: m/s² (second order) or m/s⁴ (DFL). Omit for none.
+    pub max_nominal: Option<f64>,
+}
+
+fn default_yaw_lambda() -> f64 {
+    3.0
+}
+
+/// `[barrier]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BarrierSection {
+    /// μ of (2) / (20).
+    pub mu: f64,
+    /// q of (20) (the DFL quadrotor only).
+    pub q: Option<f64>,
+    /// Default certified clearance δ \[m²\] for the obstacles.
+    pub delta_m2: Option<f64>,
+    /// Default working level δ₁ \[m²\].
+    pub delta1_m2: Option<f64>,
+    /// Smooth-junction band b \[m²\] (0: the paper's hard switch).
+    #[serde(default)]
+    pub blend_band_m2: f64,
+}
+
+/// One `[[obstacles]]` entry.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObstacleSection {
+    /// `sphere` (a point obstacle) or `cylinder` (vertical, e.g. a fence circle).
+    #[serde(default = "default_obstacle_kind")]
+    pub kind: String,
+    /// Centre (a point of the axis for a cylinder), world NED \[m\].
+    pub center_ned_m: [f64; 3],
+    /// Physical radius: inside it is a collision \[m\].
+    pub radius_m: f64,
+    /// δ for this obstacle \[m²\] (default: `barrier.delta_m2`).
+    pub delta_m2: Option<f64>,
+    /// δ₁ for this obstacle \[m²\] (default: `barrier.delta1_m2`).
+    pub delta1_m2: Option<f64>,
+}
+
+fn default_obstacle_kind() -> String {
+    "sphere".to_string()
+}
+
+/// `[vehicle]`: the simulated quadrotor (the controllers use its mass and inertia as their
+/// model).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VehicleSection {
+    /// m \[kg\].
+    pub mass_kg: f64,
+    /// Principal moments (J_xx, J_yy, J_zz), body FRD \[kg·m²\].
+    pub inertia_kg_m2: [f64; 3],
+    /// Products (J_xy, J_xz, J_yz) \[kg·m²\].
+    #[serde(default)]
+    pub inertia_products_kg_m2: [f64; 3],
+    /// Centre to rotor \[m\].
+    pub arm_length_m: f64,
+    /// k_f: rotor thrust = k_f ω² \[N/(rad/s)²\].
+    pub thrust_coefficient_n_s2: f64,
+    /// k_m: rotor drag torque = k_m ω² \[N·m/(rad/s)²\].
+    pub drag_torque_coefficient_n_m_s2: f64,
+    /// Rotor speed at motor command 1 \[rad/s\].
+    pub max_rotor_speed_rad_s: f64,
+    /// First-order motor lag (0: ideal motors) \[s\].
+    #[serde(default)]
+    pub motor_time_constant_s: f64,
+    /// Linear drag coefficient \[N·s/m\].
+    #[serde(default)]
+    pub linear_drag_n_s_m: f64,
+    /// Constant wind, world NED \[m/s\].
+    #[serde(default)]
+    pub wind_ned_m_s: [f64; 3],
+    /// g \[m/s²\].
+    #[serde(default = "default_gravity")]
+    pub gravity_m_s2: f64,
+}
+
+fn default_gravity() -> f64 {
+    9.81
+}
+
+/// `[guards]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GuardsSection {
+    /// Smallest collective thrust \[N\].
+    pub min_thrust_n: f64,
+    /// Largest collective thrust \[N\] (default: what the four rotors can give).
+    pub max_thrust_n: Option<f64>,
+    /// Largest tilt of the thrust axis \[deg\].
+    pub max_tilt_deg: f64,
+}
+
+/// `[attitude]`: either a bandwidth (natural frequency and damping, gains scaled by the
+/// inertia) or explicit per-axis gains.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AttitudeSection {
+    /// Natural frequency of each axis \[rad/s\].
+    pub natural_frequency_rad_s: Option<f64>,
+    /// Damping ratio of each axis.
+    pub damping_ratio: Option<f64>,
+    /// k_R per body axis \[N·m/rad\].
+    pub k_r: Option<[f64; 3]>,
+    /// k_ω per body axis \[N·m·s/rad\].
+    pub k_omega: Option<[f64; 3]>,
+    /// Limit on the rate the proportional action asks for \[deg/s\] (PX4's MC_ROLLRATE_MAX
+    /// is 220); omit for none.
+    pub max_rate_deg_s: Option<f64>,
+}
+
+/// `[unicycle]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct UnicycleSection {
+    /// The speed the turn rate is divided by near the singularity \[m/s\].
+    pub min_speed_m_s: f64,
+    /// Largest forward speed \[m/s\].
+    pub max_speed_m_s: f64,
+    /// Largest turn rate \[rad/s\].
+    pub max_turn_rate_rad_s: f64,
+}
+
+/// `[evaluation]`: how tracking is judged.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvaluationSection {
+    /// Samples count as "clear" once the filter has been idle this long (and not before this
+    /// time from the start) \[s\].
+    #[serde(default = "default_settle_s")]
+    pub settle_s: f64,
+}
+
+impl Default for EvaluationSection {
+    fn default() -> Self {
+        Self {
+            settle_s: default_settle_s(),
+        }
+    }
+}
+
+fn default_settle_s() -> f64 {
+    2.0
+}

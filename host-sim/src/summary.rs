@@ -1,0 +1,169 @@
+//! The run's summary (summary.json): the keys design.md §5 fixes, plus the figures the tests
+//! and the docs quote. Pure: computed from the records and the scenario.
+//!
+//! Definitions:
+//! - `min_obstacle_distance_m`: min over time of the distance to the nearest obstacle's centre
+//!   (axis for a cylinder), the quantity of the paper's Figs. 1–2 (c, d);
+//!   `min_surface_distance_m` subtracts each obstacle's physical radius.
+//! - `min_barrier_value`: min over time and obstacles of h − δ (≥ 0 in the certified set);
+//!   `min_h_minus_delta1_m2` the same against the working level δ₁.
+//! - `collisions`: samples inside an obstacle's physical radius.
+//! - `tracking_rmse_m`: RMS of ‖p − p_ref‖ over the whole run, transient included.
+//! - "clear" samples: t ≥ `evaluation.settle_s`, the filter idle for the last `settle_s`, and
+//!   the reference itself outside every obstacle's working basin √δ₁ (+ the blend band):
+//!   where the paper expects plain tracking. `tracking_error_clear_max_m` and
+//!   `tracking_rmse_clear_m` are taken over those.
+//! - `stall_s`: the longest stretch with the filter active, speed below 0.05 m/s and the
+//!   reference more than 0.25 m away — Theorem 1's attractor set 𝒜 (design.md §3).
+
+use serde::Serialize;
+
+use crate::closed_loop::Record;
+use crate::scenario::Scenario;
+
+/// summary.json.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Summary {
+    /// Scenario name.
+    pub scenario: String,
+    /// Airframe.
+    pub airframe: String,
+    /// How the firmware was reached (`inproc` here).
+    pub transport: String,
+    /// Simulated duration \[s\].
+    pub duration_s: f64,
+    /// Control ticks run.
+    pub ticks: usize,
+    /// Control period \[s\].
+    pub dt_s: f64,
+    /// See the module documentation.
+    pub min_obstacle_distance_m: f64,
+    /// See the module documentation.
+    pub min_surface_distance_m: f64,
+    /// min over time of h − δ \[m²\].
+    pub min_barrier_value: f64,
+    /// min over time of h − δ₁ \[m²\].
+    pub min_h_minus_delta1_m2: f64,
+    /// Samples inside an obstacle's physical radius.
+    pub collisions: usize,
+    /// RMS tracking error over the run \[m\].
+    pub tracking_rmse_m: f64,
+    /// RMS tracking error over the clear samples \[m\].
+    pub tracking_rmse_clear_m: f64,
+    /// Largest tracking error over the clear samples \[m\].
+    pub tracking_error_clear_max_m: f64,
+    /// Time counted as clear \[s\].
+    pub clear_s: f64,
+    /// Time with the filter acting \[s\].
+    pub filter_active_s: f64,
+    /// Time with ‖u*‖ at its limit \[s\].
+    pub nominal_limited_s: f64,
+    /// Time with the mixer saturated \[s\].
+    pub saturated_s: f64,
+    /// Longest stall \[s\].
+    pub stall_s: f64,
+    /// Largest tilt \[deg\] (quadrotors).
+    pub max_tilt_deg: f64,
+    /// Control deadlines missed (none in process: the loop runs on simulated time).
+    pub deadline_misses: u64,
+    /// Malformed frames dropped (no link in process).
+    pub link_errors: u64,
+    /// Wall-clock time of the closed loop \[s\].
+    pub wall_time_s: f64,
+    /// Simulated seconds per wall-clock second.
+    pub realtime_factor: f64,
+    /// Scenario warnings.
+    pub warnings: Vec<String>,
+}
+
+/// Longest stall condition: speed below this \[m/s\]…
+pub const STALL_SPEED_M_S: f64 = 0.05;
+/// …with the reference at least this far away \[m\]…
+pub const STALL_ERROR_M: f64 = 0.25;
+
+/// Computes the summary of `records` (one per tick) of `scenario`.
+pub fn summarize(scenario: &Scenario, records: &[Record], wall_time_s: f64) -> Summary {
+    let dt = scenario.dt_s;
+    let settle = scenario.file.evaluation.settle_s;
+    let band = scenario.file.barrier.blend_band_m2.max(0.0);
+    let mut s = Summary {
+        scenario: scenario.name().to_string(),
+        airframe: scenario.airframe.name().to_string(),
+        transport: "inproc".into(),
+        duration_s: records.last().map_or(0.0, |r| r.t_s),
+        ticks: records.len(),
+        dt_s: dt,
+        min_obstacle_distance_m: f64::INFINITY,
+        min_surface_distance_m: f64::INFINITY,
+        min_barrier_value: f64::INFINITY,
+        min_h_minus_delta1_m2: f64::INFINITY,
+        collisions: 0,
+        tracking_rmse_m: 0.0,
+        tracking_rmse_clear_m: 0.0,
+        tracking_error_clear_max_m: 0.0,
+        clear_s: 0.0,
+        filter_active_s: 0.0,
+        nominal_limited_s: 0.0,
+        saturated_s: 0.0,
+        stall_s: 0.0,
+        max_tilt_deg: 0.0,
+        deadline_misses: 0,
+        link_errors: 0,
+        wall_time_s,
+        realtime_factor: 0.0,
+        warnings: scenario.warnings.clone(),
+    };
+    let (mut sq, mut sq_clear, mut n_clear) = (0.0, 0.0, 0usize);
+    let mut idle_s = 0.0;
+    let mut stall_run = 0.0f64;
+    for r in records {
+        s.min_obstacle_distance_m = s.min_obstacle_distance_m.min(r.obstacle_distance_m);
+        s.min_surface_distance_m = s.min_surface_distance_m.min(r.surface_distance_m);
+        s.min_barrier_value = s.min_barrier_value.min(r.min_h_minus_delta_m2);
+        s.min_h_minus_delta1_m2 = s.min_h_minus_delta1_m2.min(r.min_h_minus_delta1_m2);
+        if r.surface_distance_m < 0.0 {
+            s.collisions += 1;
+        }
+        let e = r.tracking_error_m();
+        sq += e * e;
+        if r.filter_active {
+            s.filter_active_s += dt;
+            idle_s = 0.0;
+        } else {
+            idle_s += dt;
+        }
+        if r.nominal_limited {
+            s.nominal_limited_s += dt;
+        }
+        if r.saturated {
+            s.saturated_s += dt;
+        }
+        s.max_tilt_deg = s.max_tilt_deg.max(r.tilt_deg);
+        let reference_clear = scenario.obstacles.iter().all(|o| {
+            let d = o.obstacle.offset(&r.ref_pos_ned_m.into()).norm();
+            d > (o.obstacle.delta1_m2() + band).sqrt()
+        });
+        if r.t_s >= settle && idle_s >= settle && reference_clear {
+            s.clear_s += dt;
+            n_clear += 1;
+            sq_clear += e * e;
+            s.tracking_error_clear_max_m = s.tracking_error_clear_max_m.max(e);
+        }
+        if r.filter_active && r.speed_m_s < STALL_SPEED_M_S && e > STALL_ERROR_M {
+            stall_run += dt;
+            s.stall_s = s.stall_s.max(stall_run);
+        } else {
+            stall_run = 0.0;
+        }
+    }
+    if !records.is_empty() {
+        s.tracking_rmse_m = (sq / records.len() as f64).sqrt();
+    }
+    if n_clear > 0 {
+        s.tracking_rmse_clear_m = (sq_clear / n_clear as f64).sqrt();
+    }
+    if wall_time_s > 0.0 {
+        s.realtime_factor = s.duration_s / wall_time_s;
+    }
+    s
+}

@@ -1,0 +1,165 @@
+//! The paper's four examples, in process, from the scenario files in `host-sim/scenarios/`:
+//! none collides, each stays in its safe set up to its discretisation tolerance, and each
+//! tracks its reference where the reference lies away from the obstacles.
+//!
+//! The sampled-data tolerance of the second-order airframes (docs/math.md §12): in continuous
+//! time h ≥ min(h(0), δ₁) forever, because c(u) ≥ 0 wherever h ≤ δ₁. Sampled, h can fall
+//! below δ₁ by at most ε = dt·C + dt²·G, where C is the largest rate −c(u) of a step that
+//! enters {h ≤ δ₁} from above and G = max ‖u‖(‖e‖ + 1.5μ‖ż‖) + dt‖ż‖‖u‖ bounds the second-order
+//! term of h over a step; both are measured along the run. The quadrotors' chains are realised
+//! through the attitude loop (Example 3) or the DFL with a motor lag (Example 4), so for them
+//! the tests hold the certified level δ and state the measured margin to δ₁.
+
+use cbfly_sim::closed_loop::{self, Record};
+use cbfly_sim::scenario::Scenario;
+use cbfly_sim::summary::{summarize, Summary};
+
+fn scenario_path(name: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("scenarios")
+        .join(format!("{name}.toml"))
+}
+
+fn run_text(text: &str, name: &str) -> (Scenario, Vec<Record>, Summary) {
+    let scenario = Scenario::from_toml(text, name).unwrap_or_else(|e| panic!("{e}"));
+    let records = closed_loop::run(&scenario, &mut |_| {}).unwrap();
+    let summary = summarize(&scenario, &records, 0.0);
+    println!("{name}: {summary:#?}");
+    (scenario, records, summary)
+}
+
+fn run(name: &str) -> (Scenario, Vec<Record>, Summary) {
+    let text = std::fs::read_to_string(scenario_path(name)).unwrap();
+    run_text(&text, name)
+}
+
+/// ε = dt·C + dt²·G (module header) along a run of a second-order airframe.
+fn working_level_tolerance(scenario: &Scenario, records: &[Record]) -> f64 {
+    let dt = scenario.dt_s;
+    let mu = scenario.file.barrier.mu;
+    let delta1 = scenario.file.barrier.delta1_m2.unwrap();
+    let (mut entry_rate, mut second_order): (f64, f64) = (0.0, 0.0);
+    for pair in records.windows(2) {
+        let (prev, x) = (&pair[0], &pair[1]);
+        if prev.active_h_m2 > delta1 && x.active_h_m2 <= delta1 {
+            entry_rate = entry_rate.max(-prev.c_applied);
+        }
+        let u = nalgebra::Vector3::from(x.command_ned).norm();
+        let v = nalgebra::Vector3::from(x.vel_ned_m_s).norm();
+        if x.active_distance_m.is_finite() {
+            second_order = second_order.max(u * (x.active_distance_m + 1.5 * mu * v) + dt * v * u);
+        }
+    }
+    dt * entry_rate + dt * dt * second_order
+}
+
+/// What every example must show.
+fn common_checks(s: &Summary) {
+    assert_eq!(s.collisions, 0, "{s:#?}");
+    // The certified level δ holds: h − δ ≥ 0 throughout.
+    assert!(s.min_barrier_value >= 0.0, "{s:#?}");
+    // The obstacles are in the way: the filter acts for a good part of the run.
+    assert!(s.filter_active_s > 1.0, "{s:#?}");
+    // Tracking is judged over a real stretch of clear flight.
+    assert!(s.clear_s > 3.0, "{s:#?}");
+    assert!(s.warnings.is_empty(), "{s:#?}");
+}
+
+#[test]
+fn example1_point_mass() {
+    let (scenario, records, s) = run("example1-point-mass");
+    common_checks(&s);
+    let eps = working_level_tolerance(&scenario, &records);
+    println!(
+        "example 1: min h − δ₁ = {:.4e}, ε = {eps:.4e}",
+        s.min_h_minus_delta1_m2
+    );
+    assert!(s.min_h_minus_delta1_m2 >= -eps, "{s:#?}");
+    // No sample within the clearance √δ.
+    assert!(s.min_obstacle_distance_m > 0.5f64.sqrt(), "{s:#?}");
+    // Where the reference is clear the PD law (poles −3.8 and −26 s⁻¹) is back on it.
+    assert!(s.tracking_error_clear_max_m < 2e-3, "{s:#?}");
+}
+
+#[test]
+fn example2_unicycle() {
+    let (scenario, records, s) = run("example2-unicycle");
+    common_checks(&s);
+    let eps = working_level_tolerance(&scenario, &records);
+    println!(
+        "example 2: min h − δ₁ = {:.4e}, ε = {eps:.4e}",
+        s.min_h_minus_delta1_m2
+    );
+    assert!(s.min_h_minus_delta1_m2 >= -eps, "{s:#?}");
+    assert!(s.min_obstacle_distance_m > 0.5f64.sqrt(), "{s:#?}");
+    assert!(s.tracking_error_clear_max_m < 1e-2, "{s:#?}");
+    // The robot started at rest, on the DFL's singular point, and got going.
+    assert!(records.iter().any(|r| r.speed_m_s > 1.0));
+}
+
+#[test]
+fn example3_quadrotor_hierarchical() {
+    let (_, records, s) = run("example3-quadrotor-hierarchical");
+    common_checks(&s);
+    assert!(s.min_obstacle_distance_m > 0.9f64.sqrt(), "{s:#?}");
+    assert!(s.tracking_error_clear_max_m < 2e-2, "{s:#?}");
+    assert!(records
+        .iter()
+        .all(|r| r.pos_ned_m.iter().all(|x| x.is_finite())));
+}
+
+#[test]
+fn example4_quadrotor_dfl() {
+    let (_, records, s) = run("example4-quadrotor-dfl");
+    common_checks(&s);
+    assert!(s.tracking_error_clear_max_m < 1e-2, "{s:#?}");
+    assert!(records
+        .iter()
+        .all(|r| r.pos_ned_m.iter().all(|x| x.is_finite())));
+}
+
+/// The figure: with ideal motors the DFL quadrotor tracks the helix to better than
+/// 1 cm after the transient wherever no obstacle is near.
+#[test]
+fn example4_with_ideal_motors_tracks_the_helix_below_one_centimetre() {
+    let text = std::fs::read_to_string(scenario_path("example4-quadrotor-dfl")).unwrap();
+    let line = text
+        .lines()
+        .find(|l| l.starts_with("motor_time_constant_s"))
+        .unwrap();
+    let ideal = text.replace(line, "motor_time_constant_s = 0.0");
+    let (_, _, s) = run_text(&ideal, "example4-ideal-motors");
+    common_checks(&s);
+    println!(
+        "ideal motors: max error where clear {:.3e} m over {:.1} s (RMS {:.3e} m)",
+        s.tracking_error_clear_max_m, s.clear_s, s.tracking_rmse_clear_m
+    );
+    assert!(s.tracking_error_clear_max_m < 1e-2, "{s:#?}");
+}
+
+/// The paper's hard switch (b = 0) lets h dip below δ₁ for a step as the filter engages; the
+/// dip is a sampling effect — it shrinks in proportion to the control period — and the
+/// smooth junction removes it.
+#[test]
+fn the_dip_below_delta1_is_a_sampling_effect() {
+    let text = std::fs::read_to_string(scenario_path("example1-point-mass")).unwrap();
+    let variant = |rate_hz: &str, band: &str| {
+        let t = text
+            .replace(
+                "control_rate_hz = 1000.0",
+                &format!("control_rate_hz = {rate_hz}"),
+            )
+            .replace("blend_band_m2 = 0.5", &format!("blend_band_m2 = {band}"));
+        run_text(&t, &format!("example1 at {rate_hz} Hz, band {band}"))
+    };
+    let (sc, rc, coarse) = variant("1000.0", "0.0");
+    let (sf, rf, fine) = variant("4000.0", "0.0");
+    let (_, _, smooth) = variant("1000.0", "0.5");
+    let (dip_coarse, dip_fine) = (-coarse.min_h_minus_delta1_m2, -fine.min_h_minus_delta1_m2);
+    println!("dip below δ₁: {dip_coarse:.4e} at 1 ms, {dip_fine:.4e} at 0.25 ms");
+    assert!(dip_coarse > 0.0);
+    assert!(dip_fine < dip_coarse / 2.5);
+    assert!(dip_coarse <= working_level_tolerance(&sc, &rc));
+    assert!(dip_fine <= working_level_tolerance(&sf, &rf));
+    assert!(smooth.min_h_minus_delta1_m2 >= 0.0, "{smooth:#?}");
+}

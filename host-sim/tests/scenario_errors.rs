@@ -1,0 +1,130 @@
+//! A bad scenario file is refused with a message that names the field and its line, whatever
+//! stage finds the fault: the TOML parser, the schema, or the parameter validation.
+
+use cbfly_sim::scenario::{Scenario, ScenarioError};
+
+const GOOD: &str = include_str!("../scenarios/example1-point-mass.toml");
+
+/// The good file with `from` replaced by `to` (which must occur exactly once).
+fn edited(from: &str, to: &str) -> String {
+    assert_eq!(GOOD.matches(from).count(), 1, "{from:?} must occur once");
+    GOOD.replacen(from, to, 1)
+}
+
+fn line_containing(text: &str, needle: &str) -> usize {
+    text.lines()
+        .position(|l| l.contains(needle))
+        .map(|i| i + 1)
+        .unwrap_or_else(|| panic!("{needle:?} not in the text"))
+}
+
+fn refused(text: &str) -> ScenarioError {
+    let e = Scenario::from_toml(text, "bad.toml").expect_err("the scenario must be refused");
+    // The message always starts with file:line: path.
+    let shown = e.to_string();
+    assert!(shown.starts_with("bad.toml:"), "{shown}");
+    e
+}
+
+#[test]
+fn the_good_file_loads() {
+    let s = Scenario::from_toml(GOOD, "good.toml").unwrap();
+    assert_eq!(s.obstacles.len(), 5);
+    assert_eq!(s.ticks, 40_000);
+    assert!(s.warnings.is_empty());
+}
+
+#[test]
+fn a_syntax_error_names_its_line() {
+    let text = edited("kd = 30.0", "kd = = 30.0");
+    let e = refused(&text);
+    assert_eq!(e.line, Some(line_containing(&text, "kd = = 30.0")));
+}
+
+#[test]
+fn an_unknown_key_is_refused_not_ignored() {
+    let text = edited("\nmu = 0.05", "\nmu = 0.05\nmuu = 0.1");
+    let e = refused(&text);
+    assert_eq!(e.path, "barrier.muu");
+    assert_eq!(e.line, Some(line_containing(&text, "muu")));
+    assert!(e.message.contains("unknown field"), "{}", e.message);
+}
+
+#[test]
+fn a_wrong_type_names_the_field_in_an_array_of_tables() {
+    let text = edited(
+        "center_ned_m = [-7.2822, 1.0766, 0.0]\nradius_m = 0.5",
+        "center_ned_m = [-7.2822, 1.0766, 0.0]\nradius_m = \"big\"",
+    );
+    let e = refused(&text);
+    assert_eq!(e.path, "obstacles[2].radius_m");
+    assert_eq!(e.line, Some(line_containing(&text, "\"big\"")));
+}
+
+#[test]
+fn a_missing_section_is_named() {
+    let start = GOOD.find("[tracking]").unwrap();
+    let end = GOOD.find("[barrier]").unwrap();
+    let text = format!("{}{}", &GOOD[..start], &GOOD[end..]);
+    let e = refused(&text);
+    assert_eq!(e.path, "tracking");
+    assert!(e.message.contains("missing field"), "{}", e.message);
+}
+
+#[test]
+fn a_key_the_airframe_needs_is_required() {
+    let text = edited("kd = 30.0\n", "");
+    let e = refused(&text);
+    assert_eq!(e.path, "tracking.kd");
+    assert!(e.message.contains("required"), "{}", e.message);
+    // It points at the table that should hold it.
+    assert_eq!(e.line, Some(line_containing(&text, "[tracking]")));
+}
+
+#[test]
+fn validation_errors_name_the_field_and_its_line() {
+    // δ ≥ δ₁ (the barrier default).
+    let text = edited("delta_m2 = 0.5 ", "delta_m2 = 3.5 ");
+    let e = refused(&text);
+    assert_eq!(e.path, "barrier.delta_m2");
+    assert_eq!(e.line, Some(line_containing(&text, "delta_m2 = 3.5")));
+
+    // A negative radius in the fourth obstacle.
+    let text = edited(
+        "center_ned_m = [-3.9221, -4.3579, 0.0]\nradius_m = 0.5",
+        "center_ned_m = [-3.9221, -4.3579, 0.0]\nradius_m = -0.5",
+    );
+    let e = refused(&text);
+    assert_eq!(e.path, "obstacles[3].radius_m");
+    assert_eq!(e.line, Some(line_containing(&text, "radius_m = -0.5")));
+
+    // Theorem 1: μ = 0.07 is above the bound 0.06 for k_p = 100, k_d = 30.
+    let text = edited("\nmu = 0.05", "\nmu = 0.07");
+    let e = refused(&text);
+    assert_eq!(e.path, "barrier.mu");
+    assert!(e.message.contains("Theorem 1"), "{}", e.message);
+    assert_eq!(e.line, Some(line_containing(&text, "mu = 0.07")));
+
+    // An unknown airframe and an unknown reference kind.
+    let e = refused(&edited("airframe = \"point-mass\"", "airframe = \"blimp\""));
+    assert_eq!((e.path.as_str(), e.line), ("airframe", Some(9)));
+    let text = edited("kind = \"ellipse\"", "kind = \"spiral\"");
+    let e = refused(&text);
+    assert_eq!(e.path, "reference.kind");
+    assert_eq!(e.line, Some(line_containing(&text, "spiral")));
+
+    // A non-positive rate.
+    let text = edited("control_rate_hz = 1000.0", "control_rate_hz = 0.0");
+    let e = refused(&text);
+    assert_eq!(e.path, "run.control_rate_hz");
+    assert_eq!(
+        e.line,
+        Some(line_containing(&text, "control_rate_hz = 0.0"))
+    );
+}
+
+#[test]
+fn an_unreadable_file_is_an_error_not_a_panic() {
+    let e = Scenario::load(std::path::Path::new("/nonexistent/x.toml")).unwrap_err();
+    assert!(e.message.contains("cannot read"), "{e}");
+}
