@@ -121,6 +121,85 @@ fn order2_closed_loop_in_f64_allocates_nothing() {
     assert!(engaged > 0);
 }
 
+/// Every example's whole in-process tick — reference, controller (DFL with its compensator,
+/// hierarchical with the attitude loop, unicycle, point mass), mixer, plant and the record —
+/// over 10,000 ticks after start-up.
+#[test]
+fn every_example_tick_in_process_allocates_nothing() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../host-sim/scenarios");
+    for name in [
+        "example1-point-mass",
+        "example2-unicycle",
+        "example3-quadrotor-hierarchical",
+        "example4-quadrotor-dfl",
+    ] {
+        let scenario =
+            cbfly_sim::scenario::Scenario::load(&dir.join(format!("{name}.toml"))).unwrap();
+        let mut lp = cbfly_sim::closed_loop::new_loop(&scenario).unwrap();
+        let mut active = 0usize;
+        let mut last = cbfly_sim::closed_loop::Record::default();
+        let ((), allocations) = allocations_during(|| {
+            for k in 0..10_000 {
+                last = lp.tick(k);
+                active += usize::from(last.filter_active);
+            }
+        });
+        assert_eq!(allocations, 0, "{name}");
+        // The ticks did real work: the vehicle moved and (within 10 s) met an obstacle.
+        assert!(last.pos_ned_m.iter().all(|x| x.is_finite()), "{name}");
+        assert!(active > 0, "{name}: the filter never acted");
+    }
+}
+
+/// The DFL quadrotor and the hierarchical controller with the mixer in f32 (the MCU's type),
+/// along the helix with the state taken from the reference through the DFL's inverse map.
+#[test]
+fn quadrotor_controllers_in_f32_allocate_nothing() {
+    use cbfly_core::control::dfl::{state_from_flat, DflController};
+    use cbfly_core::control::hierarchical::{HierarchicalConfig, HierarchicalController};
+    use cbfly_core::control::mixer::Mixer;
+    use cbfly_core::vehicle::QuadParams;
+
+    let quad = QuadParams::diagonal(0.6f32, Vector3::new(8e-4, 8e-4, 1.4e-3), 9.81).unwrap();
+    let dfl = DflController::example4(quad).unwrap();
+    let hier = HierarchicalController::new(HierarchicalConfig::example3(quad).unwrap()).unwrap();
+    let mixer = Mixer::quad_x(0.11f32, 5.9, 0.016).unwrap();
+    let helix = Helix::new(
+        Vector3::new(0.0f32, 0.0, -1.0),
+        2.0,
+        0.5,
+        0.0,
+        -0.5,
+        YawMode::Tangent { offset_rad: 0.0 },
+    )
+    .unwrap();
+    let mut table: ObstacleTable<f32, 32> = ObstacleTable::new();
+    for i in 0..32 {
+        let a = i as f32 * 0.4;
+        let c = Vector3::new(2.3 * a.cos(), 2.3 * a.sin(), -1.0 - 0.25 * i as f32);
+        table.push(Obstacle::sphere(c, 0.3, 0.8).unwrap()).unwrap();
+    }
+    let (mut motors, mut active) = (0.0f32, 0usize);
+    let ((), allocations) = allocations_during(|| {
+        for k in 0..TICKS {
+            let r = helix.sample(k as f32 * 1e-3);
+            let Some((body, mut compensator)) = state_from_flat(&quad, &r) else {
+                continue;
+            };
+            let d = dfl.step(&mut compensator, &body, &r, table.as_slice(), 1e-3);
+            let m = mixer.mix_command(&d.command);
+            compensator.accept_applied(m.applied_thrust_n);
+            let h = hier.step(&body, &r, table.as_slice());
+            let m2 = mixer.mix_command(&h.command);
+            motors += m.motor_commands[0] + m2.motor_commands[1];
+            active += usize::from(d.filter.filter_active || h.filter.filter_active);
+        }
+    });
+    assert_eq!(allocations, 0);
+    assert!(motors.is_finite() && motors > 0.0);
+    assert!(active > 0);
+}
+
 /// Positive control: the counter sees a heap allocation.
 #[test]
 fn the_counter_sees_an_allocation() {

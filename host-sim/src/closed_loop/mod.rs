@@ -153,16 +153,21 @@ pub trait ClosedLoop {
     fn tick(&mut self, k: usize) -> Record;
 }
 
-/// Runs the scenario's closed loop in process and returns every tick's record; `progress`
-/// is called with the fraction done about every 1% of the ticks.
-pub fn run(scenario: &Scenario, progress: &mut dyn FnMut(f64)) -> Result<Vec<Record>, FieldError> {
-    let mut lp: Box<dyn ClosedLoop> = match scenario.airframe {
+/// The scenario's closed loop, built (the only allocation; ticks allocate nothing).
+pub fn new_loop(scenario: &Scenario) -> Result<Box<dyn ClosedLoop + '_>, FieldError> {
+    Ok(match scenario.airframe {
         Airframe::PointMass => Box::new(point_mass::PointMassLoop::new(scenario)?),
         Airframe::Unicycle => Box::new(unicycle::UnicycleLoop::new(scenario)?),
         Airframe::QuadrotorHierarchical | Airframe::QuadrotorDfl => {
             Box::new(quadrotor::QuadrotorLoop::new(scenario)?)
         }
-    };
+    })
+}
+
+/// Runs the scenario's closed loop in process and returns every tick's record; `progress`
+/// is called with the fraction done about every 1% of the ticks.
+pub fn run(scenario: &Scenario, progress: &mut dyn FnMut(f64)) -> Result<Vec<Record>, FieldError> {
+    let mut lp = new_loop(scenario)?;
     let n = scenario.ticks;
     let mut records = Vec::with_capacity(n + 1);
     let every = (n / 100).max(1);
