@@ -39,6 +39,15 @@ fn a_syntax_error_names_its_line() {
     let text = edited("kd = 30.0", "kd = = 30.0");
     let e = refused(&text);
     assert_eq!(e.line, Some(line_containing(&text, "kd = = 30.0")));
+    assert_eq!(e.path, "tracking.kd");
+    // In an array of tables too.
+    let text = edited(
+        "center_ned_m = [-1.0952, 5.4542, 0.0]\nradius_m = 0.5",
+        "center_ned_m = [-1.0952, 5.4542, 0.0]\nradius_m = 0.5.5",
+    );
+    let e = refused(&text);
+    assert_eq!(e.path, "obstacles[1].radius_m");
+    assert_eq!(e.line, Some(line_containing(&text, "0.5.5")));
 }
 
 #[test]

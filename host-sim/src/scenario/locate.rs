@@ -71,6 +71,47 @@ pub fn line_of_path(source: &str, path: &str) -> Option<usize> {
     span.map(|s| line_of_offset(source, s))
 }
 
+/// For text that does not parse: the dotted path of the `key = …` written on `line` (1-based),
+/// read from the line itself and the nearest table header above it.
+pub fn key_on_line(source: &str, line: usize) -> Option<String> {
+    let lines: Vec<&str> = source.lines().collect();
+    let text = lines.get(line.checked_sub(1)?)?;
+    let key = text.split_once('=')?.0.trim();
+    let is_key = |k: &str| {
+        !k.is_empty()
+            && k.chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+    };
+    if !is_key(key) {
+        return None;
+    }
+    let header = lines[..line - 1]
+        .iter()
+        .rposition(|l| l.trim_start().starts_with('['));
+    let Some(h) = header else {
+        return Some(key.to_string());
+    };
+    let head = lines[h].trim();
+    if let Some(name) = head
+        .strip_prefix("[[")
+        .and_then(|x| x.split_once("]]"))
+        .map(|x| x.0.trim())
+    {
+        let index = lines[..h]
+            .iter()
+            .filter(|l| {
+                l.trim()
+                    .strip_prefix("[[")
+                    .is_some_and(|x| x.starts_with(name))
+            })
+            .count();
+        Some(format!("{name}[{index}].{key}"))
+    } else {
+        let name = head.trim_start_matches('[').split(']').next()?.trim();
+        Some(format!("{name}.{key}"))
+    }
+}
+
 /// The dotted path of the innermost key whose key or value contains byte `offset`.
 pub fn path_at_offset(source: &str, offset: usize) -> Option<String> {
     let root = DeTable::parse(source).ok()?;

@@ -41,10 +41,14 @@ pub struct ScenarioError {
 
 impl fmt::Display for ScenarioError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self.line {
-            Some(line) => write!(f, "{}:{}: {}: {}", self.file, line, self.path, self.message),
-            None => write!(f, "{}: {}: {}", self.file, self.path, self.message),
+        write!(f, "{}", self.file)?;
+        if let Some(line) = self.line {
+            write!(f, ":{line}")?;
         }
+        if !self.path.is_empty() {
+            write!(f, ": {}", self.path)?;
+        }
+        write!(f, ": {}", self.message)
     }
 }
 
@@ -217,12 +221,18 @@ impl Scenario {
     pub fn from_toml(source: &str, file: &str) -> Result<Self, ScenarioError> {
         let raw: ScenarioFile = toml::from_str(source).map_err(|e| {
             let offset = e.span().map(|s| s.start);
+            let line = offset.map(|o| locate::line_of_offset(source, o));
+            // A document that does not parse has no tree: read the key off the line.
             let path = offset
                 .and_then(|o| locate::path_at_offset(source, o))
+                .or_else(|| line.and_then(|l| locate::key_on_line(source, l)))
                 .unwrap_or_default();
             // serde names the key in "missing field `x`" / "unknown field `x`" messages.
             let message = e.message().trim().to_string();
-            let path = match (path.is_empty(), backticked(&message)) {
+            let named =
+                message.starts_with("missing field") || message.starts_with("unknown field");
+            let key = if named { backticked(&message) } else { None };
+            let path = match (path.is_empty(), key) {
                 (true, Some(key)) => key,
                 (false, Some(key)) if message.starts_with("missing field") => {
                     format!("{path}.{key}")
@@ -239,7 +249,7 @@ impl Scenario {
             };
             ScenarioError {
                 file: file.to_string(),
-                line: offset.map(|o| locate::line_of_offset(source, o)),
+                line,
                 path,
                 message,
             }
