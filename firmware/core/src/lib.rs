@@ -21,6 +21,7 @@
 pub mod barrier;
 pub mod control;
 pub mod error;
+mod flags;
 pub mod real;
 pub mod reference;
 pub mod tracking;

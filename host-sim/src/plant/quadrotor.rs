@@ -37,8 +37,6 @@
 //! dt < 2.78 τ_m and accurate for dt ≲ τ_m/5; substep ([`Quadrotor::step_n`]) when the control
 //! period is longer.
 
-use core::fmt;
-
 use nalgebra::{Matrix3, Quaternion, SVector, UnitQuaternion, Vector3};
 
 use super::rk4::rk4_step;
@@ -50,22 +48,8 @@ type Packed = SVector<f64, 17>;
 /// the CW rotors 2 and 3.
 pub const ROTOR_SPIN_SIGN: [f64; 4] = [1.0, 1.0, -1.0, -1.0];
 
-/// An invalid quadrotor parameter: which field, and why.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct ParamError {
-    /// The [`QuadrotorParams`] field name.
-    pub field: &'static str,
-    /// What it must be.
-    pub reason: &'static str,
-}
-
-impl fmt::Display for ParamError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}: {}", self.field, self.reason)
-    }
-}
-
-impl std::error::Error for ParamError {}
+pub use super::ParamError;
+use super::{invalid, non_negative, positive};
 
 /// Physical parameters of the quadrotor; see the module header for the model.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -112,24 +96,6 @@ impl Default for QuadrotorParams {
             gravity_m_s2: 9.80665,
         }
     }
-}
-
-fn invalid(field: &'static str, reason: &'static str) -> ParamError {
-    ParamError { field, reason }
-}
-
-fn positive(field: &'static str, x: f64) -> Result<(), ParamError> {
-    if !(x > 0.0) || !x.is_finite() {
-        return Err(invalid(field, "must be positive and finite"));
-    }
-    Ok(())
-}
-
-fn non_negative(field: &'static str, x: f64) -> Result<(), ParamError> {
-    if !(x >= 0.0) || !x.is_finite() {
-        return Err(invalid(field, "must be non-negative and finite"));
-    }
-    Ok(())
 }
 
 impl QuadrotorParams {

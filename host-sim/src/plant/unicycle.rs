@@ -18,38 +18,13 @@
 //! [`Unicycle::limit`] says which were hit. [`WheelGeometry`] converts wheel speeds to (v, ω).
 
 use core::f64::consts::{PI, TAU};
-use core::fmt;
 
 use nalgebra::Vector3;
 
 use super::rk4::rk4_step;
 
-/// An invalid unicycle parameter: which field, and why.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct ParamError {
-    /// The field name.
-    pub field: &'static str,
-    /// What it must be.
-    pub reason: &'static str,
-}
-
-impl fmt::Display for ParamError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}: {}", self.field, self.reason)
-    }
-}
-
-impl std::error::Error for ParamError {}
-
-fn positive(field: &'static str, x: f64) -> Result<(), ParamError> {
-    if !(x > 0.0) || !x.is_finite() {
-        return Err(ParamError {
-            field,
-            reason: "must be positive and finite",
-        });
-    }
-    Ok(())
-}
+use super::positive;
+pub use super::ParamError;
 
 /// Pose of the robot in the horizontal plane of world NED.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -46,31 +46,9 @@ impl FilterFlags {
     pub const H_NON_POSITIVE: Self = Self(8);
     /// The finite input overflowed to a non-finite command; the command is zero.
     pub const NON_FINITE_RESULT: Self = Self(16);
-
-    /// No flag set.
-    pub const fn empty() -> Self {
-        Self(0)
-    }
-
-    /// True if every flag of `other` is set.
-    pub const fn contains(self, other: Self) -> bool {
-        self.0 & other.0 == other.0
-    }
-
-    /// True if no flag is set.
-    pub const fn is_empty(self) -> bool {
-        self.0 == 0
-    }
-
-    /// The raw bits.
-    pub const fn bits(self) -> u8 {
-        self.0
-    }
-
-    fn insert(&mut self, other: Self) {
-        self.0 |= other.0;
-    }
 }
+
+crate::flags::impl_flag_set!(FilterFlags);
 
 /// What the filter saw for the active (nearest) obstacle.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -181,31 +181,9 @@ impl AttitudeFlags {
     pub const NON_FINITE_INPUT: Self = Self(1);
     /// Finite input so large that the torque overflowed: the torque is zero.
     pub const NON_FINITE_RESULT: Self = Self(2);
-
-    /// No flag set.
-    pub const fn empty() -> Self {
-        Self(0)
-    }
-
-    /// True if every flag of `other` is set.
-    pub const fn contains(self, other: Self) -> bool {
-        self.0 & other.0 == other.0
-    }
-
-    /// True if no flag is set.
-    pub const fn is_empty(self) -> bool {
-        self.0 == 0
-    }
-
-    /// The raw bits.
-    pub const fn bits(self) -> u8 {
-        self.0
-    }
-
-    fn insert(&mut self, other: Self) {
-        self.0 |= other.0;
-    }
 }
+
+crate::flags::impl_flag_set!(AttitudeFlags);
 
 /// The moment and the errors of one attitude step.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -111,36 +111,9 @@ impl DflFlags {
     pub const NON_FINITE_RESULT: Self = Self(32);
     /// Δt was not finite or negative; the compensator was not integrated.
     pub const INVALID_DT: Self = Self(64);
-
-    /// No flag set.
-    pub const fn empty() -> Self {
-        Self(0)
-    }
-
-    /// True if every flag of `other` is set.
-    pub const fn contains(self, other: Self) -> bool {
-        self.0 & other.0 == other.0
-    }
-
-    /// True if no flag is set.
-    pub const fn is_empty(self) -> bool {
-        self.0 == 0
-    }
-
-    /// The raw bits.
-    pub const fn bits(self) -> u8 {
-        self.0
-    }
-
-    /// Every flag of `self` or `other` (to accumulate flags over a run).
-    pub const fn union(self, other: Self) -> Self {
-        Self(self.0 | other.0)
-    }
-
-    fn insert(&mut self, other: Self) {
-        self.0 |= other.0;
-    }
 }
+
+crate::flags::impl_flag_set!(DflFlags);
 
 /// The dynamic extension of the thrust (§1): the controller states f and ḟ, integrated from
 /// ū₁ = f̈, plus the f last sent to the mixer (for [`accept_applied`](Self::accept_applied)).

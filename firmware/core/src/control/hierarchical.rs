@@ -116,31 +116,9 @@ impl HierarchicalFlags {
     pub const NON_FINITE_REFERENCE: Self = Self(16);
     /// The attitude loop met non-finite or overflowing input: zero torque.
     pub const ATTITUDE_DEGENERATE: Self = Self(32);
-
-    /// No flag set.
-    pub const fn empty() -> Self {
-        Self(0)
-    }
-
-    /// True if every flag of `other` is set.
-    pub const fn contains(self, other: Self) -> bool {
-        self.0 & other.0 == other.0
-    }
-
-    /// True if no flag is set.
-    pub const fn is_empty(self) -> bool {
-        self.0 == 0
-    }
-
-    /// The raw bits.
-    pub const fn bits(self) -> u8 {
-        self.0
-    }
-
-    fn insert(&mut self, other: Self) {
-        self.0 |= other.0;
-    }
 }
+
+crate::flags::impl_flag_set!(HierarchicalFlags);
 
 /// The command and diagnostics of one step.
 #[derive(Debug, Clone, Copy, PartialEq)]

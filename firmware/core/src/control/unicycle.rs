@@ -65,31 +65,9 @@ impl UnicycleFlags {
     pub const SPEED_LIMITED: Self = Self(8);
     /// The pose or the compensator was not finite: the robot is told to stop.
     pub const NON_FINITE_STATE: Self = Self(16);
-
-    /// No flag set.
-    pub const fn empty() -> Self {
-        Self(0)
-    }
-
-    /// True if every flag of `other` is set.
-    pub const fn contains(self, other: Self) -> bool {
-        self.0 & other.0 == other.0
-    }
-
-    /// True if no flag is set.
-    pub const fn is_empty(self) -> bool {
-        self.0 == 0
-    }
-
-    /// The raw bits.
-    pub const fn bits(self) -> u8 {
-        self.0
-    }
-
-    fn insert(&mut self, other: Self) {
-        self.0 |= other.0;
-    }
 }
+
+crate::flags::impl_flag_set!(UnicycleFlags);
 
 /// One step's command and diagnostics.
 #[derive(Debug, Clone, Copy, PartialEq)]
