@@ -15,7 +15,7 @@ use crate::svg::{Figure, Panel};
 pub const CSV_HEADER: &str = "t_s,north_m,east_m,down_m,vel_north_m_s,vel_east_m_s,vel_down_m_s,\
 ref_north_m,ref_east_m,ref_down_m,yaw_rad,ref_yaw_rad,tracking_error_m,\
 cmd_north,cmd_east,cmd_down,nominal_north,nominal_east,nominal_down,\
-nearest_obstacle,obstacle_distance_m,surface_distance_m,min_h_minus_delta_m2,\
+nearest_obstacle,obstacle_distance_m,surface_distance_m,min_h_minus_delta_m2,guaranteed_distance_m,\
 filter_active,blend_weight,thrust_n,tilt_deg,motor_0,motor_1,motor_2,motor_3,\
 speed_m_s,turn_rate_rad_s,nominal_limited,saturated,controller_flags,filter_flags";
 
@@ -46,7 +46,7 @@ pub fn trajectory_csv(records: &[Record], every: usize) -> String {
         let _ = writeln!(
             csv,
             "{:.4},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.7},\
-             {:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{},{:.6},{:.6},{:.6},{},{:.4},{:.5},{:.4},\
+             {:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{},{:.6},{:.6},{:.6},{:.6},{},{:.4},{:.5},{:.4},\
              {:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{},{},{},{}",
             r.t_s,
             p[0],
@@ -71,6 +71,7 @@ pub fn trajectory_csv(records: &[Record], every: usize) -> String {
             r.obstacle_distance_m,
             r.surface_distance_m,
             r.min_h_minus_delta_m2,
+            r.guaranteed_distance_m,
             u8::from(r.filter_active),
             r.blend_weight,
             r.thrust_n,

@@ -7,6 +7,9 @@
 //!   `min_surface_distance_m` subtracts each obstacle's physical radius.
 //! - `min_barrier_value`: min over time and obstacles of h − δ (≥ 0 in the certified set);
 //!   `min_h_minus_delta1_m2` the same against the working level δ₁.
+//! - `min_guaranteed_distance_m`: min over time of Remark 4's bound — the distance to the
+//!   active obstacle's centre that h ≥ δ implies at the current state. While
+//!   `min_barrier_value` ≥ 0 the vehicle is never closer than this, whatever the tolerances.
 //! - `collisions`: samples inside an obstacle's physical radius.
 //! - `tracking_rmse_m`: RMS of ‖p − p_ref‖ over the whole run, transient included.
 //! - "clear" samples: t ≥ `evaluation.settle_s`, the filter idle for the last `settle_s`, and
@@ -44,6 +47,9 @@ pub struct Summary {
     pub min_barrier_value: f64,
     /// min over time of h − δ₁ \[m²\].
     pub min_h_minus_delta1_m2: f64,
+    /// min over time of the distance to the active obstacle's centre that the certificate
+    /// h ≥ δ guarantees (Remark 4) \[m\].
+    pub min_guaranteed_distance_m: f64,
     /// Samples inside an obstacle's physical radius.
     pub collisions: usize,
     /// RMS tracking error over the run \[m\].
@@ -97,6 +103,7 @@ pub fn summarize(scenario: &Scenario, records: &[Record], wall_time_s: f64) -> S
         min_surface_distance_m: f64::INFINITY,
         min_barrier_value: f64::INFINITY,
         min_h_minus_delta1_m2: f64::INFINITY,
+        min_guaranteed_distance_m: f64::INFINITY,
         collisions: 0,
         tracking_rmse_m: 0.0,
         tracking_rmse_clear_m: 0.0,
@@ -121,6 +128,7 @@ pub fn summarize(scenario: &Scenario, records: &[Record], wall_time_s: f64) -> S
         s.min_surface_distance_m = s.min_surface_distance_m.min(r.surface_distance_m);
         s.min_barrier_value = s.min_barrier_value.min(r.min_h_minus_delta_m2);
         s.min_h_minus_delta1_m2 = s.min_h_minus_delta1_m2.min(r.min_h_minus_delta1_m2);
+        s.min_guaranteed_distance_m = s.min_guaranteed_distance_m.min(r.guaranteed_distance_m);
         if r.surface_distance_m < 0.0 {
             s.collisions += 1;
         }

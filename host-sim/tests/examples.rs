@@ -53,6 +53,34 @@ fn working_level_tolerance(scenario: &Scenario, records: &[Record]) -> f64 {
     dt * entry_rate + dt * dt * second_order
 }
 
+/// Remark 4, checked at every sample: where h ≥ δ holds for the active obstacle, the vehicle is
+/// at least the guaranteed distance from its centre. (How far that guarantee reaches depends on
+/// the speed: it is printed, and docs/scenarios.md quotes it.)
+fn remark4_checks(scenario: &Scenario, records: &[Record], s: &Summary) {
+    for r in records.iter().filter(|r| r.active_distance_m.is_finite()) {
+        assert!(
+            r.active_distance_m >= r.guaranteed_distance_m - 1e-9,
+            "t = {}: {} < {}",
+            r.t_s,
+            r.active_distance_m,
+            r.guaranteed_distance_m
+        );
+    }
+    let largest_radius = scenario
+        .obstacles
+        .iter()
+        .map(|o| o.radius_m)
+        .fold(0.0, f64::max);
+    println!(
+        "{}: Remark 4 guarantees {:.3} m, flown {:.3} m, radius {largest_radius} m",
+        s.scenario, s.min_guaranteed_distance_m, s.min_obstacle_distance_m
+    );
+    assert!(
+        s.min_obstacle_distance_m >= s.min_guaranteed_distance_m,
+        "{s:#?}"
+    );
+}
+
 /// What every example must show.
 fn common_checks(s: &Summary) {
     assert_eq!(s.collisions, 0, "{s:#?}");
@@ -69,6 +97,7 @@ fn common_checks(s: &Summary) {
 fn example1_point_mass() {
     let (scenario, records, s) = run("example1-point-mass");
     common_checks(&s);
+    remark4_checks(&scenario, &records, &s);
     let eps = working_level_tolerance(&scenario, &records);
     println!(
         "example 1: min h − δ₁ = {:.4e}, ε = {eps:.4e}",
@@ -85,6 +114,7 @@ fn example1_point_mass() {
 fn example2_unicycle() {
     let (scenario, records, s) = run("example2-unicycle");
     common_checks(&s);
+    remark4_checks(&scenario, &records, &s);
     let eps = working_level_tolerance(&scenario, &records);
     println!(
         "example 2: min h − δ₁ = {:.4e}, ε = {eps:.4e}",
@@ -99,8 +129,9 @@ fn example2_unicycle() {
 
 #[test]
 fn example3_quadrotor_hierarchical() {
-    let (_, records, s) = run("example3-quadrotor-hierarchical");
+    let (scenario, records, s) = run("example3-quadrotor-hierarchical");
     common_checks(&s);
+    remark4_checks(&scenario, &records, &s);
     assert!(s.min_obstacle_distance_m > 0.9f64.sqrt(), "{s:#?}");
     assert!(s.tracking_error_clear_max_m < 2e-2, "{s:#?}");
     assert!(records
@@ -110,8 +141,9 @@ fn example3_quadrotor_hierarchical() {
 
 #[test]
 fn example4_quadrotor_dfl() {
-    let (_, records, s) = run("example4-quadrotor-dfl");
+    let (scenario, records, s) = run("example4-quadrotor-dfl");
     common_checks(&s);
+    remark4_checks(&scenario, &records, &s);
     assert!(s.tracking_error_clear_max_m < 1e-2, "{s:#?}");
     assert!(records
         .iter()

@@ -55,6 +55,9 @@ pub struct Record {
     pub active_h_m2: f64,
     /// ‖e‖ of the active obstacle \[m\].
     pub active_distance_m: f64,
+    /// Remark 4: the distance to the active obstacle's centre that h ≥ δ guarantees at this
+    /// state, √((2δ/(ζ + √(ζ² + 4δ)))²) with ζ = ‖S Σ μ_j z_j‖ \[m\].
+    pub guaranteed_distance_m: f64,
     /// Collective thrust commanded \[N\] (quadrotors).
     pub thrust_n: f64,
     /// Tilt of the thrust axis from the vertical \[deg\] (quadrotors).
@@ -99,11 +102,13 @@ impl Record {
             self.c_applied = a.c_applied;
             self.active_h_m2 = a.h_m2;
             self.active_distance_m = a.distance_m;
+            self.guaranteed_distance_m = a.guaranteed_distance_sq_m2.sqrt();
         } else {
             self.blend_weight = 0.0;
             self.c_applied = f64::NAN;
             self.active_h_m2 = f64::INFINITY;
             self.active_distance_m = f64::INFINITY;
+            self.guaranteed_distance_m = f64::INFINITY;
         }
         let (nearest, d, s, h1) = nearest_obstacle(obstacles, pos_ned_m);
         self.nearest_obstacle = nearest;
