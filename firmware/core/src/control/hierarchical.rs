@@ -75,12 +75,14 @@ pub struct HierarchicalConfig<T: Real> {
 impl<T: Real> HierarchicalConfig<T> {
     /// Example 3's outer loop (k_p = 100, k_d = 30, μ = 0.05) with the limits this crate uses
     /// for it: ‖u*‖ ≤ 10 m/s², tilt ≤ 45°, thrust in \[0.1, 2.5\]·m g, a 0.5 m² junction band,
-    /// and per-axis attitude gains for a 40 rad/s natural frequency and damping 0.9. The
-    /// attitude loop must be clearly faster than the outer loop's fast pole (s² + 30s + 100 has
-    /// roots −3.8 and −26.2 rad/s): with 20 rad/s the cascade keeps oscillating by about 2 cm,
-    /// with 30 rad/s and above it settles. These gains (k_R ≈ 46 N·m per unit e_R for
-    /// J_xx = 0.029 kg·m²) exceed what a small quad's rotors give for all but small errors; the
-    /// mixer's saturation then limits the torque.
+    /// and attitude gains for a 40 rad/s natural frequency in roll and pitch and 6 rad/s in yaw
+    /// (damping 0.9), the proportional action limited to 1000°/s. The attitude loop must be
+    /// clearly faster than the outer loop's fast pole (s² + 30s + 100 has roots −3.8 and
+    /// −26.2 rad/s): with 20 rad/s the cascade keeps oscillating by about 2 cm, with 30 rad/s and
+    /// above it settles. Yaw is slow on purpose: rotor drag gives a quadrotor little yaw
+    /// authority, and a 40 rad/s yaw loop only saturates the mixer. Roll and pitch at 40 rad/s
+    /// need an agile airframe (docs/scenarios.md: a 1.5 kg, 0.03 kg·m² vehicle limit-cycles;
+    /// a 0.6 kg, 8·10⁻⁴ kg·m² one flies it cleanly).
     pub fn example3(quad: QuadParams<T>) -> Result<Self, ParamError> {
         let hover = quad.hover_thrust_n();
         Ok(Self {
@@ -93,7 +95,24 @@ impl<T: Real> HierarchicalConfig<T> {
             max_tilt_rad: lit(core::f64::consts::FRAC_PI_4),
             min_thrust_n: hover * lit::<T>(0.1),
             max_thrust_n: hover * lit::<T>(2.5),
-            attitude: AttitudeGains::from_bandwidth(quad.inertia_frd_kg_m2(), lit(40.0), lit(0.9))?,
+            attitude: {
+                let j = quad.inertia_frd_kg_m2();
+                let (w, w_yaw, zeta) = (lit::<T>(40.0), lit::<T>(6.0), lit::<T>(0.9));
+                let two_zeta = lit::<T>(2.0) * zeta;
+                AttitudeGains::new(
+                    Vector3::new(
+                        j[(0, 0)] * w * w,
+                        j[(1, 1)] * w * w,
+                        j[(2, 2)] * w_yaw * w_yaw,
+                    ),
+                    Vector3::new(
+                        j[(0, 0)] * two_zeta * w,
+                        j[(1, 1)] * two_zeta * w,
+                        j[(2, 2)] * two_zeta * w_yaw,
+                    ),
+                )?
+                .with_max_rate(lit::<T>(1000.0f64.to_radians()))?
+            },
         })
     }
 }
