@@ -107,6 +107,16 @@ fn validation_errors_name_the_field_and_its_line() {
     assert_eq!(e.path, "obstacles[3].radius_m");
     assert_eq!(e.line, Some(line_containing(&text, "radius_m = -0.5")));
 
+    // A physical radius the clearance √δ does not cover.
+    let text = edited(
+        "center_ned_m = [-1.0952, 5.4542, 0.0]\nradius_m = 0.5",
+        "center_ned_m = [-1.0952, 5.4542, 0.0]\nradius_m = 0.8",
+    );
+    let e = refused(&text);
+    assert_eq!(e.path, "obstacles[1].radius_m");
+    assert!(e.message.contains("clearance"), "{}", e.message);
+    assert_eq!(e.line, Some(line_containing(&text, "radius_m = 0.8")));
+
     // Theorem 1: μ = 0.07 is above the bound 0.06 for k_p = 100, k_d = 30.
     let text = edited("\nmu = 0.05", "\nmu = 0.07");
     let e = refused(&text);

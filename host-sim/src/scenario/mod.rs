@@ -23,6 +23,9 @@ use nalgebra::Vector3;
 
 pub use schema::ScenarioFile;
 
+/// The fastest control rate a scenario may ask for \[Hz\].
+pub const MAX_CONTROL_RATE_HZ: f64 = 100_000.0;
+
 /// Capacity of the obstacle table (the firmware's, too).
 pub const MAX_OBSTACLES: usize = 32;
 
@@ -283,12 +286,23 @@ impl Scenario {
                 "must be in 1..=1000",
             ));
         }
+        if run.control_rate_hz > MAX_CONTROL_RATE_HZ {
+            return Err(FieldError::new(
+                "run.control_rate_hz",
+                format!(
+                    "at most {MAX_CONTROL_RATE_HZ} Hz (got {})",
+                    run.control_rate_hz
+                ),
+            ));
+        }
         let dt_s = 1.0 / run.control_rate_hz;
         let ticks_f = (run.duration_s / dt_s).round();
         if ticks_f > 1e9 {
             return Err(FieldError::new(
                 "run.duration_s",
-                "more than 1e9 control ticks",
+                format!(
+                    "duration_s x control_rate_hz = {ticks_f:e} control ticks; at most 1e9 are run"
+                ),
             ));
         }
         if run.csv_rate_hz > run.control_rate_hz {
@@ -494,6 +508,17 @@ fn build_obstacles(file: &ScenarioFile) -> Result<Obstacles, FieldError> {
             _ => FieldError::from_param(&at, e, &[]),
         })?;
         positive_finite(&format!("{at}.radius_m"), o.radius_m)?;
+        if !(o.radius_m < obstacle.clearance_m()) {
+            return Err(FieldError::new(
+                format!("{at}.radius_m"),
+                format!(
+                    "must be below the clearance sqrt(delta_m2) = {:.4} m (got {}): otherwise the \
+                     certified set h >= delta allows a collision",
+                    obstacle.clearance_m(),
+                    o.radius_m
+                ),
+            ));
+        }
         table
             .push(obstacle)
             .map_err(|e| FieldError::from_param(&at, e, &[]))?;
