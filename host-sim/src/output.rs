@@ -181,19 +181,16 @@ pub fn figure(scenario: &Scenario, records: &[Record]) -> Figure {
             labelled.push(label);
             distance.line(&[(0.0, value), (t_end, value)], color, true, legend);
         }
+        // Up to the farthest distance flown, but at most 4 working levels: far from every
+        // obstacle the distance says nothing, and the clearances must stay readable.
         let d_max = d.iter().map(|p| p.1).fold(0.0, f64::max);
-        distance.y_range = Some((
-            0.0,
-            1.08 * d_max
-                .min(
-                    4.0 * scenario
-                        .obstacles
-                        .iter()
-                        .map(|o| o.obstacle.delta1_m2().sqrt())
-                        .fold(0.0, f64::max),
-                )
-                .max(1e-3),
-        ));
+        let level_max = scenario
+            .obstacles
+            .iter()
+            .map(|o| o.obstacle.delta1_m2().sqrt())
+            .fold(0.0, f64::max);
+        let top = d_max.min(4.0 * level_max).max(1e-3);
+        distance.y_range = Some((0.0, 1.08 * top));
         panels.push(distance);
     }
     Figure {

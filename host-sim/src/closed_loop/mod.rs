@@ -10,7 +10,7 @@ pub mod point_mass;
 pub mod quadrotor;
 pub mod unicycle;
 
-use cbfly_core::barrier::{FilterDiagnostics, Obstacle};
+use cbfly_core::barrier::FilterDiagnostics;
 use nalgebra::Vector3;
 
 use crate::scenario::{Airframe, FieldError, Scenario, ScenarioObstacle};
@@ -183,9 +183,4 @@ pub fn run(scenario: &Scenario, progress: &mut dyn FnMut(f64)) -> Result<Vec<Rec
         }
     }
     Ok(records)
-}
-
-/// The obstacles of a scenario as the controller's slice (helper for the loops).
-pub fn obstacles(scenario: &Scenario) -> &[Obstacle<f64>] {
-    scenario.obstacle_slice()
 }
