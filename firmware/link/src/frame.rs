@@ -1,0 +1,300 @@
+//! MAVLink frames on the wire: the encoder (MAVLink 2) and a streaming parser (MAVLink 2 and 1)
+//! with a fixed buffer.
+//!
+//! The parser scans for a start byte, waits until the frame the header announces is complete,
+//! and checks its CRC with the message's CRC_EXTRA. Whatever it cannot accept it drops and
+//! counts in [`LinkStats`]: bytes between frames, frames with a bad checksum, frames of a
+//! message this crate does not know (their checksum cannot be checked, so the scan resumes one
+//! byte on), headers with unknown
+//! incompatibility flags, and frames cut short. After a bad checksum it resumes one byte after
+//! the false start byte, so a corrupt frame costs only itself. A datagram transport carries
+//! whole frames, so [`FrameParser::end_of_datagram`] drops an incomplete tail at once instead
+//! of letting it swallow the next datagram's frames; a byte stream calls
+//! [`FrameParser::flush_stale`] when the line has been idle.
+
+use crate::codec::{PayloadReader, PayloadWriter, MAX_PAYLOAD_LEN};
+use crate::crc::Crc16;
+use crate::messages::crc_extra;
+use crate::Message;
+
+/// MAVLink 2 start byte.
+pub const STX_V2: u8 = 0xFD;
+/// MAVLink 1 start byte.
+pub const STX_V1: u8 = 0xFE;
+/// MAVLink 2 header length after the start byte... including it: STX, len, incompat, compat,
+/// seq, sysid, compid, msgid (3 bytes).
+pub const HEADER_LEN_V2: usize = 10;
+/// MAVLink 1 header length (STX, len, seq, sysid, compid, msgid).
+pub const HEADER_LEN_V1: usize = 6;
+/// Signature trailer of a signed MAVLink 2 frame.
+pub const SIGNATURE_LEN: usize = 13;
+/// The longest frame: header, 255-byte payload, CRC, signature.
+pub const MAX_FRAME_LEN: usize = HEADER_LEN_V2 + MAX_PAYLOAD_LEN + 2 + SIGNATURE_LEN;
+/// `incompat_flags` bit: the frame is signed.
+pub const INCOMPAT_SIGNED: u8 = 0x01;
+
+/// Who sends a frame, and its sequence number.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Header {
+    /// System id.
+    pub system_id: u8,
+    /// Component id.
+    pub component_id: u8,
+    /// Sequence number (wraps).
+    pub sequence: u8,
+}
+
+/// One received frame whose checksum passed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Frame {
+    /// 1 or 2.
+    pub version: u8,
+    /// Sender and sequence.
+    pub header: Header,
+    /// Message id.
+    pub message_id: u32,
+    /// Whether it carried a signature (not verified here).
+    pub signed: bool,
+    len: u8,
+    payload: [u8; MAX_PAYLOAD_LEN],
+}
+
+impl Frame {
+    /// The payload as sent (possibly truncated).
+    pub fn payload(&self) -> &[u8] {
+        &self.payload[..self.len as usize]
+    }
+
+    /// The message, if this frame carries an `M`.
+    pub fn decode<M: Message>(&self) -> Option<M> {
+        (self.message_id == M::ID).then(|| M::read_payload(&mut PayloadReader::new(self.payload())))
+    }
+}
+
+/// Encodes `msg` as a MAVLink 2 frame into `out`; returns the frame's length.
+pub fn encode<M: Message>(header: Header, msg: &M, out: &mut [u8; MAX_FRAME_LEN]) -> usize {
+    let mut payload = [0u8; MAX_PAYLOAD_LEN];
+    let mut w = PayloadWriter::new(&mut payload);
+    msg.write_payload(&mut w);
+    let len = w.truncated_len();
+    out[0] = STX_V2;
+    out[1] = len as u8;
+    out[2] = 0;
+    out[3] = 0;
+    out[4] = header.sequence;
+    out[5] = header.system_id;
+    out[6] = header.component_id;
+    out[7..10].copy_from_slice(&M::ID.to_le_bytes()[..3]);
+    out[HEADER_LEN_V2..HEADER_LEN_V2 + len].copy_from_slice(&payload[..len]);
+    let crc = Crc16::new()
+        .add_all(&out[1..HEADER_LEN_V2 + len])
+        .add(M::CRC_EXTRA)
+        .value();
+    out[HEADER_LEN_V2 + len..HEADER_LEN_V2 + len + 2].copy_from_slice(&crc.to_le_bytes());
+    HEADER_LEN_V2 + len + 2
+}
+
+/// What the parser dropped, by cause. All counters saturate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct LinkStats {
+    /// Frames accepted.
+    pub frames: u32,
+    /// Bytes skipped while looking for a start byte.
+    pub garbage_bytes: u32,
+    /// Frames with a wrong checksum.
+    pub crc_errors: u32,
+    /// Frames of a message id this crate does not know.
+    pub unknown_messages: u32,
+    /// Frames with incompatibility flags this crate does not understand.
+    pub bad_headers: u32,
+    /// Incomplete frames dropped at the end of a datagram or after an idle line.
+    pub truncated: u32,
+}
+
+impl LinkStats {
+    /// Everything dropped as an error: checksum, unknown message, bad header, truncated, and
+    /// runs of garbage counted by bytes. This is `link_errors` in the run summary.
+    pub fn errors(&self) -> u32 {
+        self.crc_errors
+            .saturating_add(self.unknown_messages)
+            .saturating_add(self.bad_headers)
+            .saturating_add(self.truncated)
+            .saturating_add(self.garbage_bytes)
+    }
+}
+
+/// How large the parser's buffer is: two longest frames.
+pub const PARSER_BUFFER_LEN: usize = 2 * MAX_FRAME_LEN;
+
+/// A streaming MAVLink parser over a fixed buffer.
+#[derive(Debug, Clone)]
+pub struct FrameParser {
+    buf: [u8; PARSER_BUFFER_LEN],
+    len: usize,
+    stats: LinkStats,
+}
+
+impl Default for FrameParser {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+enum Scan {
+    /// A frame at the start of the buffer, this long.
+    Frame(Frame, usize),
+    /// Drop this many bytes (counted already).
+    Skip(usize),
+    /// The buffer holds the start of a frame; more bytes are needed.
+    NeedMore,
+    /// Nothing buffered.
+    Empty,
+}
+
+impl FrameParser {
+    /// An empty parser.
+    pub const fn new() -> Self {
+        Self {
+            buf: [0; PARSER_BUFFER_LEN],
+            len: 0,
+            stats: LinkStats {
+                frames: 0,
+                garbage_bytes: 0,
+                crc_errors: 0,
+                unknown_messages: 0,
+                bad_headers: 0,
+                truncated: 0,
+            },
+        }
+    }
+
+    /// The counters so far.
+    pub fn stats(&self) -> LinkStats {
+        self.stats
+    }
+
+    /// Bytes waiting for the rest of their frame.
+    pub fn pending(&self) -> usize {
+        self.len
+    }
+
+    /// Feeds `bytes` and calls `on_frame` for every complete frame, in order.
+    pub fn push(&mut self, mut bytes: &[u8], mut on_frame: impl FnMut(&Frame)) {
+        while !bytes.is_empty() {
+            let room = PARSER_BUFFER_LEN - self.len;
+            let n = room.min(bytes.len());
+            self.buf[self.len..self.len + n].copy_from_slice(&bytes[..n]);
+            self.len += n;
+            bytes = &bytes[n..];
+            self.drain(&mut on_frame);
+        }
+    }
+
+    /// The datagram that the last [`FrameParser::push`] fed has ended: an incomplete frame
+    /// left over is dropped (counted as truncated) and the bytes after its start byte are
+    /// scanned again.
+    pub fn end_of_datagram(&mut self, mut on_frame: impl FnMut(&Frame)) {
+        while self.len > 0 {
+            self.stats.truncated = self.stats.truncated.saturating_add(1);
+            self.consume(1);
+            self.drain(&mut on_frame);
+        }
+    }
+
+    /// A byte stream has been idle: treat what is pending as truncated (as
+    /// [`FrameParser::end_of_datagram`]).
+    pub fn flush_stale(&mut self, on_frame: impl FnMut(&Frame)) {
+        self.end_of_datagram(on_frame)
+    }
+
+    fn drain(&mut self, on_frame: &mut impl FnMut(&Frame)) {
+        loop {
+            match self.scan() {
+                Scan::Frame(frame, used) => {
+                    self.stats.frames = self.stats.frames.saturating_add(1);
+                    self.consume(used);
+                    on_frame(&frame);
+                }
+                Scan::Skip(n) => self.consume(n),
+                Scan::NeedMore | Scan::Empty => return,
+            }
+        }
+    }
+
+    fn consume(&mut self, n: usize) {
+        let n = n.min(self.len);
+        self.buf.copy_within(n..self.len, 0);
+        self.len -= n;
+    }
+
+    fn scan(&mut self) -> Scan {
+        if self.len == 0 {
+            return Scan::Empty;
+        }
+        let b = &self.buf[..self.len];
+        if b[0] != STX_V2 && b[0] != STX_V1 {
+            let skip = b
+                .iter()
+                .position(|&x| x == STX_V2 || x == STX_V1)
+                .unwrap_or(b.len());
+            self.stats.garbage_bytes = self.stats.garbage_bytes.saturating_add(skip as u32);
+            return Scan::Skip(skip);
+        }
+        let v2 = b[0] == STX_V2;
+        let header_len = if v2 { HEADER_LEN_V2 } else { HEADER_LEN_V1 };
+        if b.len() < header_len {
+            return Scan::NeedMore;
+        }
+        let payload_len = b[1] as usize;
+        let (incompat, seq, sys, comp, msgid) = if v2 {
+            (
+                b[2],
+                b[4],
+                b[5],
+                b[6],
+                u32::from_le_bytes([b[7], b[8], b[9], 0]),
+            )
+        } else {
+            (0, b[2], b[3], b[4], b[5] as u32)
+        };
+        if incompat & !INCOMPAT_SIGNED != 0 {
+            self.stats.bad_headers = self.stats.bad_headers.saturating_add(1);
+            return Scan::Skip(1);
+        }
+        let signed = incompat & INCOMPAT_SIGNED != 0;
+        let total = header_len + payload_len + 2 + if signed { SIGNATURE_LEN } else { 0 };
+        if b.len() < total {
+            return Scan::NeedMore;
+        }
+        let Some(extra) = crc_extra(msgid) else {
+            // Its checksum cannot be checked, so its length cannot be trusted either: resume
+            // one byte on rather than skip what may be good frames behind a false start.
+            self.stats.unknown_messages = self.stats.unknown_messages.saturating_add(1);
+            return Scan::Skip(1);
+        };
+        let crc_at = header_len + payload_len;
+        let want = Crc16::new().add_all(&b[1..crc_at]).add(extra).value();
+        let got = u16::from_le_bytes([b[crc_at], b[crc_at + 1]]);
+        if want != got {
+            self.stats.crc_errors = self.stats.crc_errors.saturating_add(1);
+            return Scan::Skip(1);
+        }
+        let mut payload = [0u8; MAX_PAYLOAD_LEN];
+        payload[..payload_len].copy_from_slice(&b[header_len..crc_at]);
+        Scan::Frame(
+            Frame {
+                version: if v2 { 2 } else { 1 },
+                header: Header {
+                    system_id: sys,
+                    component_id: comp,
+                    sequence: seq,
+                },
+                message_id: msgid,
+                signed,
+                len: payload_len as u8,
+                payload,
+            },
+            total,
+        )
+    }
+}
