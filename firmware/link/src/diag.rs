@@ -1,0 +1,171 @@
+//! The firmware's per-tick diagnostics on the wire: one DEBUG_FLOAT_ARRAY (#350, common
+//! dialect) with `array_id` [`DIAG_ARRAY_ID`] and name `"cbfly.tick"`, sent on the simulator
+//! link right before each HIL_ACTUATOR_CONTROLS. It carries what the controller knows and the
+//! simulator cannot see: the filtered and nominal commands, the barrier's state, the reference
+//! and the tick's timing. The layout is fixed by [`TickDiagnostics::to_message`].
+
+use crate::messages::DebugFloatArray;
+
+/// `array_id` of the tick diagnostics.
+pub const DIAG_ARRAY_ID: u16 = 0xCBF1;
+/// `name` of the tick diagnostics.
+pub const DIAG_NAME: &[u8; 10] = b"cbfly.tick";
+
+/// One tick's diagnostics (f32, as the firmware computes them). NaN means "not applicable".
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TickDiagnostics {
+    /// The filtered command at the end of the chain (acceleration m/s² or snap m/s⁴), NED.
+    pub command_ned: [f32; 3],
+    /// The nominal command u* (after its limit), NED.
+    pub nominal_ned: [f32; 3],
+    /// Whether the filter changed the command.
+    pub filter_active: bool,
+    /// The filter's flag bits.
+    pub filter_flags: u8,
+    /// σ(h) of the active obstacle.
+    pub blend_weight: f32,
+    /// c(u) of the active obstacle at the applied command.
+    pub c_applied: f32,
+    /// h of the active obstacle \[m²\] (∞ without one).
+    pub active_h_m2: f32,
+    /// ‖e‖ to the active obstacle \[m\] (∞ without one).
+    pub active_distance_m: f32,
+    /// Remark 4's guaranteed distance to the active obstacle \[m\].
+    pub guaranteed_distance_m: f32,
+    /// min over obstacles of h − δ \[m²\] (∞ without obstacles).
+    pub min_h_minus_delta_m2: f32,
+    /// Collective thrust commanded \[N\].
+    pub thrust_n: f32,
+    /// The airframe controller's flag bits.
+    pub controller_flags: u32,
+    /// ‖u*‖ was cut to its limit.
+    pub nominal_limited: bool,
+    /// The mixer saturated.
+    pub saturated: bool,
+    /// Reference position, NED \[m\].
+    pub ref_pos_ned_m: [f32; 3],
+    /// Reference heading \[rad\].
+    pub ref_yaw_rad: f32,
+    /// Commanded forward speed \[m/s\] (unicycle).
+    pub speed_cmd_m_s: f32,
+    /// Commanded turn rate \[rad/s\] (unicycle).
+    pub turn_rate_cmd_rad_s: f32,
+    /// Time the tick's computation took \[µs\] (from tick start to actuator message).
+    pub compute_us: f32,
+    /// Deadline misses so far (real-time mode).
+    pub deadline_misses: u32,
+    /// Ticks run so far.
+    pub ticks: u32,
+    /// Number of obstacles in the firmware's table.
+    pub obstacles: u32,
+    /// Index of the active obstacle in the table, −1 for none.
+    pub active_obstacle: i32,
+    /// The flight mode (PX4 main mode) and arming: `main_mode | 0x100 if armed`.
+    pub mode: u32,
+    /// Frames the firmware dropped on the simulator link so far (bad checksum, unknown id,
+    /// bad header, truncated; runs of garbage count by bytes).
+    pub link_errors: u32,
+}
+
+fn b(x: bool) -> f32 {
+    if x {
+        1.0
+    } else {
+        0.0
+    }
+}
+
+impl TickDiagnostics {
+    /// Packs into a DEBUG_FLOAT_ARRAY stamped `time_usec`. Integer counters are carried as
+    /// floats (exact below 2²⁴).
+    pub fn to_message(&self, time_usec: u64) -> DebugFloatArray {
+        let mut d = [0.0f32; 58];
+        d[0..3].copy_from_slice(&self.command_ned);
+        d[3..6].copy_from_slice(&self.nominal_ned);
+        d[6] = b(self.filter_active);
+        d[7] = f32::from(self.filter_flags);
+        d[8] = self.blend_weight;
+        d[9] = self.c_applied;
+        d[10] = self.active_h_m2;
+        d[11] = self.active_distance_m;
+        d[12] = self.guaranteed_distance_m;
+        d[13] = self.min_h_minus_delta_m2;
+        d[14] = self.thrust_n;
+        d[15] = self.controller_flags as f32;
+        d[16] = b(self.nominal_limited);
+        d[17] = b(self.saturated);
+        d[18..21].copy_from_slice(&self.ref_pos_ned_m);
+        d[21] = self.ref_yaw_rad;
+        d[22] = self.speed_cmd_m_s;
+        d[23] = self.turn_rate_cmd_rad_s;
+        d[24] = self.compute_us;
+        d[25] = self.deadline_misses as f32;
+        d[26] = self.ticks as f32;
+        d[27] = self.obstacles as f32;
+        d[28] = self.active_obstacle as f32;
+        d[29] = self.mode as f32;
+        d[30] = self.link_errors as f32;
+        DebugFloatArray { time_usec, array_id: DIAG_ARRAY_ID, name: *DIAG_NAME, data: d }
+    }
+
+    /// Unpacks a DEBUG_FLOAT_ARRAY; `None` unless it is the tick diagnostics.
+    pub fn from_message(m: &DebugFloatArray) -> Option<Self> {
+        if m.array_id != DIAG_ARRAY_ID || &m.name != DIAG_NAME {
+            return None;
+        }
+        let d = &m.data;
+        let v3 = |i: usize| [d[i], d[i + 1], d[i + 2]];
+        Some(Self {
+            command_ned: v3(0),
+            nominal_ned: v3(3),
+            filter_active: d[6] != 0.0,
+            filter_flags: d[7] as u8,
+            blend_weight: d[8],
+            c_applied: d[9],
+            active_h_m2: d[10],
+            active_distance_m: d[11],
+            guaranteed_distance_m: d[12],
+            min_h_minus_delta_m2: d[13],
+            thrust_n: d[14],
+            controller_flags: d[15] as u32,
+            nominal_limited: d[16] != 0.0,
+            saturated: d[17] != 0.0,
+            ref_pos_ned_m: v3(18),
+            ref_yaw_rad: d[21],
+            speed_cmd_m_s: d[22],
+            turn_rate_cmd_rad_s: d[23],
+            compute_us: d[24],
+            deadline_misses: d[25] as u32,
+            ticks: d[26] as u32,
+            obstacles: d[27] as u32,
+            active_obstacle: d[28] as i32,
+            mode: d[29] as u32,
+            link_errors: d[30] as u32,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_trips() {
+        let t = TickDiagnostics {
+            command_ned: [1.0, -2.0, 3.5],
+            filter_active: true,
+            filter_flags: 5,
+            active_h_m2: f32::INFINITY,
+            controller_flags: 0x1234,
+            ticks: 35_001,
+            active_obstacle: -1,
+            mode: 0x104,
+            ..Default::default()
+        };
+        let m = t.to_message(7);
+        assert_eq!(TickDiagnostics::from_message(&m), Some(t));
+        let mut other = m;
+        other.array_id = 1;
+        assert_eq!(TickDiagnostics::from_message(&other), None);
+    }
+}

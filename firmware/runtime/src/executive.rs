@@ -1,0 +1,291 @@
+//! The host executive (feature `std`): runs the [`Autopilot`] against a simulator link on the
+//! monotonic clock (design.md §2).
+//!
+//! - **Lockstep**: block on the link (the transport's wait spins briefly, then sleeps in the
+//!   OS), decode what arrived, and run one tick per HIL_SENSOR, on simulator time, right when
+//!   that HIL_SENSOR is decoded — so every frame the simulator sent before it (ODOMETRY, obstacle
+//!   reports) has been applied. The tick's replies are sent at once.
+//! - **Real time**: one tick per period (`COM_RATE_HZ`, default 1 kHz) at absolute deadlines
+//!   `start + k·period` on the monotonic clock, reading the latest state; a tick that ends after
+//!   its next deadline is a deadline miss (counted, and the schedule skips ahead instead of
+//!   bursting). `--rt` asks for SCHED_FIFO, mlockall and CPU pinning; where that is not
+//!   permitted the executive says so and runs without.
+//!
+//! Both modes send HEARTBEAT at 1 Hz (and every 100 ms before the first simulator message, so
+//! a simulator waiting for the handshake sees it quickly), watch for state loss, and drop and
+//! count malformed frames (the parser's [`cbfly_link::LinkStats`]). A datagram transport
+//! delivers whole frames, so an incomplete frame at the end of a datagram is dropped at once; on a
+//! byte stream (serial) it is dropped after the line has been idle for 5 ms.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use cbfly_link::transport::{Transport, TransportError, MAX_CHUNK};
+use cbfly_link::{FrameParser, LinkStats};
+
+use crate::autopilot::Autopilot;
+use crate::outbox::Outbox;
+use crate::params::Id;
+
+/// How the executive is clocked.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Timing {
+    /// One tick per HIL_SENSOR.
+    Lockstep,
+    /// Fixed rate on the monotonic clock.
+    RealTime,
+}
+
+/// Real-time statistics.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct DeadlineStats {
+    /// Ticks run.
+    pub ticks: u64,
+    /// Ticks that ended after their next deadline.
+    pub deadline_misses: u64,
+    /// Largest lateness of a tick's start past its deadline \[µs\].
+    pub max_start_late_us: f64,
+    /// Largest tick compute time \[µs\].
+    pub max_compute_us: f64,
+    /// Sum of compute times \[µs\] (for the mean).
+    pub total_compute_us: f64,
+}
+
+/// The executive: autopilot, parser and outbox for the simulator link.
+pub struct Executive {
+    /// The autopilot.
+    pub autopilot: Autopilot,
+    parser: FrameParser,
+    out: Outbox,
+    datagram: bool,
+    timing: Timing,
+    start: Instant,
+    next_heartbeat_us: u64,
+    heard_sim: bool,
+    stats: DeadlineStats,
+    idle_since_pending: Option<Instant>,
+    buf: Box<[u8; MAX_CHUNK]>,
+}
+
+impl Executive {
+    /// An executive for a link that delivers datagrams (`datagram`: UDP, iceoryx2) or a byte
+    /// stream (serial).
+    pub fn new(autopilot: Autopilot, timing: Timing, datagram: bool) -> Self {
+        Self {
+            autopilot,
+            parser: FrameParser::new(),
+            out: Outbox::default(),
+            datagram,
+            timing,
+            start: Instant::now(),
+            next_heartbeat_us: 0,
+            heard_sim: false,
+            stats: DeadlineStats::default(),
+            idle_since_pending: None,
+            buf: Box::new([0u8; MAX_CHUNK]),
+        }
+    }
+
+    /// Microseconds on the monotonic clock since the executive started.
+    pub fn now_us(&self) -> u64 {
+        self.start.elapsed().as_micros() as u64
+    }
+
+    /// What the parser dropped.
+    pub fn link_stats(&self) -> LinkStats {
+        self.parser.stats()
+    }
+
+    /// Real-time statistics so far.
+    pub fn deadline_stats(&self) -> DeadlineStats {
+        self.stats
+    }
+
+    fn flush(&mut self, link: &mut dyn Transport) -> Result<(), TransportError> {
+        if !self.out.is_empty() {
+            let r = link.send(self.out.bytes());
+            self.out.clear();
+            r?;
+        }
+        Ok(())
+    }
+
+    /// Decodes what has arrived; in lockstep runs a tick for every HIL_SENSOR. Returns the
+    /// number of ticks run.
+    fn drain(&mut self, link: &mut dyn Transport) -> Result<u32, TransportError> {
+        let mut ticks = 0;
+        loop {
+            let n = link.recv(&mut self.buf[..])?;
+            if n == 0 {
+                break;
+            }
+            self.heard_sim = true;
+            let now = self.now_us();
+            let lockstep = self.timing == Timing::Lockstep;
+            let Self { autopilot, parser, out, buf, start, .. } = self;
+            let mut on_frame = |f: &cbfly_link::Frame, errors: u32| {
+                autopilot.handle(f, now, out);
+                if lockstep {
+                    if let Some(t) = autopilot.take_tick_due() {
+                        let t0 = Instant::now();
+                        let _ = start;
+                        autopilot.tick(t, true, errors, &|| t0.elapsed().as_secs_f32() * 1e6, out);
+                        ticks += 1;
+                    }
+                }
+            };
+            // The parser's counters as they stand when a frame is handled.
+            let errors_before = parser.stats().errors();
+            parser.push(&buf[..n], |f| on_frame(f, errors_before));
+            if self.datagram {
+                let errors = parser.stats().errors();
+                parser.end_of_datagram(|f| on_frame(f, errors));
+            }
+        }
+        if ticks > 0 {
+            self.stats.ticks += u64::from(ticks);
+        }
+        Ok(ticks)
+    }
+
+    fn housekeeping(&mut self, link: &mut dyn Transport) -> Result<(), TransportError> {
+        let now = self.now_us();
+        if now >= self.next_heartbeat_us {
+            self.autopilot.heartbeat(&mut self.out);
+            self.next_heartbeat_us = now + if self.heard_sim { 1_000_000 } else { 100_000 };
+        }
+        self.autopilot.check_state_loss(now, &mut self.out);
+        self.autopilot.poll(now, &mut self.out);
+        if !self.datagram && self.parser.pending() > 0 {
+            let since = *self.idle_since_pending.get_or_insert_with(Instant::now);
+            if since.elapsed() >= Duration::from_millis(5) {
+                let Self { autopilot, parser, out, .. } = self;
+                parser.flush_stale(|f| autopilot.handle(f, now, out));
+                self.idle_since_pending = None;
+            }
+        } else {
+            self.idle_since_pending = None;
+        }
+        self.flush(link)
+    }
+
+    /// One lockstep cycle: wait up to `max_wait` for the simulator, decode, tick, reply.
+    /// Returns the number of ticks run.
+    pub fn lockstep_once(&mut self, link: &mut dyn Transport, max_wait: Duration) -> Result<u32, TransportError> {
+        let wait = if self.parser.pending() > 0 && !self.datagram { max_wait.min(Duration::from_millis(5)) } else { max_wait };
+        link.wait_readable(wait)?;
+        let ticks = self.drain(link)?;
+        self.flush(link)?;
+        self.housekeeping(link)?;
+        Ok(ticks)
+    }
+
+    /// Runs lockstep until `stop` is set.
+    pub fn run_lockstep(&mut self, link: &mut dyn Transport, stop: &AtomicBool) -> Result<(), TransportError> {
+        while !stop.load(Ordering::Relaxed) {
+            self.lockstep_once(link, Duration::from_millis(50))?;
+        }
+        Ok(())
+    }
+
+    /// Runs in real time until `stop` is set.
+    pub fn run_realtime(&mut self, link: &mut dyn Transport, stop: &AtomicBool) -> Result<(), TransportError> {
+        let rate = f64::from(self.autopilot.params().get(Id::COM_RATE_HZ));
+        let period = Duration::from_secs_f64(1.0 / rate);
+        let mut deadline = Instant::now() + period;
+        while !stop.load(Ordering::Relaxed) {
+            // Sleep to the deadline, waking early for link traffic only to decode it.
+            loop {
+                let now = Instant::now();
+                if now >= deadline {
+                    break;
+                }
+                let left = deadline - now;
+                if left > Duration::from_micros(200) {
+                    link.wait_readable(left - Duration::from_micros(100))?;
+                    self.drain(link)?;
+                } else {
+                    std::thread::sleep(left);
+                }
+            }
+            let started = Instant::now();
+            let late_us = (started - deadline).as_secs_f64() * 1e6;
+            self.drain(link)?;
+            let now_us = self.now_us();
+            let errors = self.parser.stats().errors();
+            self.autopilot.tick(now_us, false, errors, &|| started.elapsed().as_secs_f32() * 1e6, &mut self.out);
+            self.flush(link)?;
+            let compute_us = started.elapsed().as_secs_f64() * 1e6;
+            self.stats.ticks += 1;
+            self.stats.total_compute_us += compute_us;
+            self.stats.max_compute_us = self.stats.max_compute_us.max(compute_us);
+            self.stats.max_start_late_us = self.stats.max_start_late_us.max(late_us);
+            self.housekeeping(link)?;
+            deadline += period;
+            let now = Instant::now();
+            if now > deadline {
+                // This tick ended after the next one was due: a miss. Skip ahead.
+                self.stats.deadline_misses += 1;
+                while deadline < now {
+                    deadline += period;
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// What `--rt` could and could not get.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct RtReport {
+    /// SCHED_FIFO was set.
+    pub fifo: bool,
+    /// Memory was locked.
+    pub mlock: bool,
+    /// Pinned to this CPU.
+    pub pinned: Option<usize>,
+    /// Why something was not granted.
+    pub messages: Vec<String>,
+}
+
+/// Asks for SCHED_FIFO (priority `priority`), mlockall and pinning to `cpu`, reporting what
+/// was refused (an unprivileged process usually gets none of the first two).
+#[allow(unsafe_code)]
+pub fn request_realtime(priority: i32, cpu: Option<usize>) -> RtReport {
+    let mut r = RtReport::default();
+    // SAFETY: sched_param is plain data; sched_setscheduler(0, ..) acts on this thread's
+    // process and reads only the struct passed.
+    let param = libc::sched_param { sched_priority: priority };
+    if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0 {
+        r.fifo = true;
+    } else {
+        r.messages.push(format!(
+            "SCHED_FIFO not granted ({}); running with the default scheduler (needs CAP_SYS_NICE or an rtprio limit)",
+            std::io::Error::last_os_error()
+        ));
+    }
+    // SAFETY: mlockall takes flags only.
+    if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } == 0 {
+        r.mlock = true;
+    } else {
+        r.messages.push(format!(
+            "mlockall not granted ({}); pages may fault in during the run (needs CAP_IPC_LOCK or a memlock limit)",
+            std::io::Error::last_os_error()
+        ));
+    }
+    if let Some(c) = cpu {
+        // SAFETY: cpu_set_t is plain data, zeroed then set through libc's CPU_SET; the call
+        // reads only the set passed, for this thread (pid 0).
+        let ok = unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(c, &mut set);
+            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0
+        };
+        if ok {
+            r.pinned = Some(c);
+        } else {
+            r.messages.push(format!("could not pin to CPU {c} ({})", std::io::Error::last_os_error()));
+        }
+    }
+    r
+}

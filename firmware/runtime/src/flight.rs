@@ -1,0 +1,462 @@
+//! The flight controller the firmware runs each tick, built from the parameter table: the
+//! on-board reference (ellipse, helix or hold), the airframe's controller from the core —
+//! Example 1's PD + filter (9), Example 2's unicycle DFL + (9), Example 3's hierarchical
+//! quadrotor (outer (9) → thrust vector → geometric attitude loop), Example 4's DFL quadrotor
+//! (4th-order tracking + barrier (20)) — and for quadrotors the X mixer. Everything is f32,
+//! as on a Cortex-M4F, and nothing here allocates.
+//!
+//! What the actuator channels mean (HIL_ACTUATOR_CONTROLS `controls`):
+//! - quadrotors: motors 0..3 in PX4's quad-X order, normalised 0..1 (thrust ∝ command²);
+//! - point mass: channels 0..2 are the commanded acceleration, NED \[m/s²\];
+//! - unicycle: channel 0 is the forward speed \[m/s\], channel 1 the turn rate \[rad/s\].
+
+use cbfly_core::barrier::{validate_theorem1, BarrierFilter, BarrierGains, FilterDiagnostics, Obstacle};
+use cbfly_core::control::attitude::AttitudeGains;
+use cbfly_core::control::dfl::{DflController, DflFlags, DflLimits, ThrustCompensator};
+use cbfly_core::control::hierarchical::{HierarchicalConfig, HierarchicalController, HierarchicalFlags};
+use cbfly_core::control::mixer::Mixer;
+use cbfly_core::control::point_mass::PointMassController;
+use cbfly_core::control::unicycle::{
+    SpeedCompensator, UnicycleController, UnicycleFlags, UnicycleLimits, UnicyclePose,
+};
+use cbfly_core::error::ParamError;
+use cbfly_core::reference::ellipse::Ellipse;
+use cbfly_core::reference::helix::Helix;
+use cbfly_core::reference::hold::Hold;
+use cbfly_core::reference::yaw::YawMode;
+use cbfly_core::reference::{Reference, ReferenceSample};
+use cbfly_core::tracking::{ChainTracking, YawTracking};
+use cbfly_core::vehicle::{heading_rad, QuadParams, RigidBodyState};
+use cbfly_link::diag::TickDiagnostics;
+use nalgebra::{Matrix3, Vector3};
+
+use crate::params::{Id, Params};
+
+/// Why the flight controller could not be built: the parameter and the reason.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ConfigError {
+    /// The parameter at fault.
+    pub param: &'static str,
+    /// The core's complaint.
+    pub error: Option<ParamError>,
+    /// A reason when there is no core error.
+    pub reason: &'static str,
+}
+
+impl ConfigError {
+    fn param(param: &'static str, error: ParamError) -> Self {
+        Self { param, error: Some(error), reason: "" }
+    }
+    fn reason(param: &'static str, reason: &'static str) -> Self {
+        Self { param, error: None, reason }
+    }
+}
+
+/// The airframes (`CBF_AIRFRAME`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Airframe {
+    /// 0: double integrator (Example 1).
+    PointMass,
+    /// 1: unicycle (Example 2).
+    Unicycle,
+    /// 2: quadrotor, hierarchical (Example 3).
+    QuadHierarchical,
+    /// 3: quadrotor, DFL (Example 4).
+    QuadDfl,
+}
+
+impl Airframe {
+    /// From `CBF_AIRFRAME`.
+    pub fn from_param(v: f32) -> Option<Self> {
+        match v as i32 {
+            0 => Some(Self::PointMass),
+            1 => Some(Self::Unicycle),
+            2 => Some(Self::QuadHierarchical),
+            3 => Some(Self::QuadDfl),
+            _ => None,
+        }
+    }
+
+    /// Whether it is a quadrotor.
+    pub fn is_quadrotor(self) -> bool {
+        matches!(self, Self::QuadHierarchical | Self::QuadDfl)
+    }
+}
+
+/// The on-board reference.
+#[derive(Debug, Clone, Copy)]
+pub enum OnboardReference {
+    /// A point held.
+    Hold(Hold<f32>),
+    /// An ellipse.
+    Ellipse(Ellipse<f32>),
+    /// A helix.
+    Helix(Helix<f32>),
+}
+
+impl Reference<f32> for OnboardReference {
+    fn sample(&self, t_s: f32) -> ReferenceSample<f32> {
+        match self {
+            Self::Hold(r) => r.sample(t_s),
+            Self::Ellipse(r) => r.sample(t_s),
+            Self::Helix(r) => r.sample(t_s),
+        }
+    }
+}
+
+/// The on-board reference from `REF_*`.
+pub fn onboard_reference(p: &Params) -> Result<OnboardReference, ConfigError> {
+    let yaw = if p.get(Id::REF_YAW_MODE) as i32 == 1 {
+        YawMode::Tangent { offset_rad: p.get(Id::REF_YAW) }
+    } else {
+        YawMode::Fixed(p.get(Id::REF_YAW))
+    };
+    let c = Vector3::new(p.get(Id::REF_N), p.get(Id::REF_E), p.get(Id::REF_D));
+    let err = |e: ParamError| {
+        let param = match e.field() {
+            "a_m" | "radius_m" => "REF_AX_N",
+            "b_m" => "REF_AX_E",
+            "omega_rad_s" => "REF_OMEGA",
+            "phase_rad" => "REF_PHASE",
+            "down_rate_m_s" => "REF_VD",
+            "yaw" | "yaw_rad" => "REF_YAW",
+            _ => "REF_N",
+        };
+        ConfigError::param(param, e)
+    };
+    Ok(match p.get(Id::REF_KIND) as i32 {
+        0 => OnboardReference::Hold(Hold::new(c, p.get(Id::REF_YAW)).map_err(err)?),
+        1 => OnboardReference::Ellipse(
+            Ellipse::new(
+                c,
+                p.get(Id::REF_AX_N),
+                p.get(Id::REF_AX_E),
+                p.get(Id::REF_OMEGA),
+                p.get(Id::REF_PHASE),
+                yaw,
+            )
+            .map_err(err)?,
+        ),
+        _ => OnboardReference::Helix(
+            Helix::new(
+                c,
+                p.get(Id::REF_AX_N),
+                p.get(Id::REF_OMEGA),
+                p.get(Id::REF_PHASE),
+                p.get(Id::REF_VD),
+                yaw,
+            )
+            .map_err(err)?,
+        ),
+    })
+}
+
+/// The vehicle state the controller reads (from ODOMETRY).
+pub type BodyState = RigidBodyState<f32>;
+
+#[allow(clippy::large_enum_variant)]
+enum Law {
+    PointMass(PointMassController<f32>),
+    Unicycle { controller: UnicycleController<f32>, compensator: SpeedCompensator<f32> },
+    Hierarchical(HierarchicalController<f32>),
+    Dfl { controller: DflController<f32>, compensator: ThrustCompensator<f32> },
+}
+
+/// One tick's result.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TickOutput {
+    /// HIL_ACTUATOR_CONTROLS channels (meaning by airframe, see the module header).
+    pub controls: [f32; 16],
+    /// What the controller knows.
+    pub diag: TickDiagnostics,
+}
+
+/// The flight controller: law, mixer and the airframe.
+pub struct Flight {
+    airframe: Airframe,
+    law: Law,
+    mixer: Option<Mixer<f32>>,
+}
+
+fn limit_or_inf(v: f32) -> f32 {
+    if v > 0.0 {
+        v
+    } else {
+        f32::INFINITY
+    }
+}
+
+fn second_order(p: &Params) -> Result<(ChainTracking<f32, 2>, BarrierFilter<f32, 2>), ConfigError> {
+    let (kp, kd, mu) = (p.get(Id::TRK_KP), p.get(Id::TRK_KD), p.get(Id::CBF_MU));
+    let tracking = ChainTracking::second_order(kp, kd).map_err(|e| {
+        ConfigError::param(if e.field() == "kd" { "TRK_KD" } else { "TRK_KP" }, e)
+    })?;
+    let gains = BarrierGains::order2(mu).map_err(|e| ConfigError::param("CBF_MU", e))?;
+    validate_theorem1(mu, kp, kd).map_err(|e| ConfigError::param("CBF_MU", e))?;
+    let filter = BarrierFilter::new(gains, p.get(Id::CBF_BAND))
+        .map_err(|e| ConfigError::param("CBF_BAND", e))?;
+    Ok((tracking, filter))
+}
+
+fn quad_params(p: &Params) -> Result<(QuadParams<f32>, Mixer<f32>), ConfigError> {
+    let (jxx, jyy, jzz) = (p.get(Id::VEH_JXX), p.get(Id::VEH_JYY), p.get(Id::VEH_JZZ));
+    let (jxy, jxz, jyz) = (p.get(Id::VEH_JXY), p.get(Id::VEH_JXZ), p.get(Id::VEH_JYZ));
+    let inertia = Matrix3::new(jxx, jxy, jxz, jxy, jyy, jyz, jxz, jyz, jzz);
+    let quad = QuadParams::new(p.get(Id::VEH_MASS), inertia, p.get(Id::VEH_GRAVITY)).map_err(|e| {
+        let param = match e.field() {
+            "mass_kg" => "VEH_MASS",
+            "gravity_m_s2" => "VEH_GRAVITY",
+            _ => "VEH_JXX",
+        };
+        ConfigError::param(param, e)
+    })?;
+    let mixer = Mixer::quad_x(p.get(Id::VEH_ARM), p.get(Id::VEH_ROTOR_MAX), p.get(Id::VEH_YAW_RATIO))
+        .map_err(|e| {
+            let param = match e.field() {
+                "arm_length_m" => "VEH_ARM",
+                "yaw_moment_ratio_m" => "VEH_YAW_RATIO",
+                _ => "VEH_ROTOR_MAX",
+            };
+            ConfigError::param(param, e)
+        })?;
+    Ok((quad, mixer))
+}
+
+fn max_thrust(p: &Params) -> f32 {
+    let v = p.get(Id::GRD_THR_MAX);
+    if v > 0.0 {
+        v
+    } else {
+        4.0 * p.get(Id::VEH_ROTOR_MAX)
+    }
+}
+
+fn guard_param(field: &str) -> &'static str {
+    match field {
+        "min_thrust_n" => "GRD_THR_MIN",
+        "max_thrust_n" => "GRD_THR_MAX",
+        "max_tilt_rad" => "GRD_TILT_MAX",
+        "max_nominal_snap_m_s4" | "max_accel_m_s2" => "TRK_MAX_NOM",
+        "kp" => "TRK_KP",
+        "kd" => "TRK_KD",
+        "mu_s" => "CBF_MU",
+        "blend_band_m2" => "CBF_BAND",
+        _ => "CBF_AIRFRAME",
+    }
+}
+
+impl Flight {
+    /// Builds the controller for `CBF_AIRFRAME` from the table, engaged at `state` (the DFL
+    /// compensator starts at the thrust and thrust rate the state implies, the unicycle's
+    /// speed state at the speed along the heading).
+    pub fn new(p: &Params, state: &BodyState) -> Result<Self, ConfigError> {
+        let airframe = Airframe::from_param(p.get(Id::CBF_AIRFRAME))
+            .ok_or(ConfigError::reason("CBF_AIRFRAME", "unknown airframe"))?;
+        let max_nominal = limit_or_inf(p.get(Id::TRK_MAX_NOM));
+        let (law, mixer) = match airframe {
+            Airframe::PointMass => {
+                let (tracking, filter) = second_order(p)?;
+                (Law::PointMass(PointMassController::new(tracking, filter, max_nominal)), None)
+            }
+            Airframe::Unicycle => {
+                let (tracking, filter) = second_order(p)?;
+                let controller = UnicycleController::new(
+                    tracking,
+                    filter,
+                    UnicycleLimits {
+                        min_speed_m_s: p.get(Id::UNI_SPD_MIN),
+                        max_speed_m_s: p.get(Id::UNI_SPD_MAX),
+                        max_turn_rate_rad_s: p.get(Id::UNI_TURN_MAX),
+                        max_nominal_accel_m_s2: max_nominal,
+                    },
+                )
+                .map_err(|e| {
+                    let param = match e.field() {
+                        "min_speed_m_s" => "UNI_SPD_MIN",
+                        "max_speed_m_s" => "UNI_SPD_MAX",
+                        "max_turn_rate_rad_s" => "UNI_TURN_MAX",
+                        _ => "TRK_MAX_NOM",
+                    };
+                    ConfigError::param(param, e)
+                })?;
+                let rot = state.rotation().into_inner();
+                let psi = heading_rad(&rot);
+                let v = state.vel_ned_m_s;
+                let speed0 = v.x * libm::cosf(psi) + v.y * libm::sinf(psi);
+                (
+                    Law::Unicycle { controller, compensator: SpeedCompensator::new(speed0) },
+                    None,
+                )
+            }
+            Airframe::QuadHierarchical => {
+                let (quad, mixer) = quad_params(p)?;
+                let wn = p.get(Id::ATT_WN);
+                let gains = if wn > 0.0 {
+                    AttitudeGains::from_bandwidth(quad.inertia_frd_kg_m2(), wn, p.get(Id::ATT_ZETA))
+                } else {
+                    AttitudeGains::new(
+                        Vector3::new(p.get(Id::ATT_KR_X), p.get(Id::ATT_KR_Y), p.get(Id::ATT_KR_Z)),
+                        Vector3::new(p.get(Id::ATT_KW_X), p.get(Id::ATT_KW_Y), p.get(Id::ATT_KW_Z)),
+                    )
+                };
+                let rate = p.get(Id::ATT_RATE_MAX);
+                let attitude = gains
+                    .and_then(|g| if rate > 0.0 { g.with_max_rate(rate.to_radians()) } else { Ok(g) })
+                    .map_err(|e| {
+                        let param = match e.field() {
+                            "natural_freq_rad_s" => "ATT_WN",
+                            "damping_ratio" => "ATT_ZETA",
+                            "max_rate_rad_s" => "ATT_RATE_MAX",
+                            f if f.starts_with("k_omega") => "ATT_KW_X",
+                            _ => "ATT_KR_X",
+                        };
+                        ConfigError::param(param, e)
+                    })?;
+                let (kp, kd, mu) = (p.get(Id::TRK_KP), p.get(Id::TRK_KD), p.get(Id::CBF_MU));
+                validate_theorem1(mu, kp, kd).map_err(|e| ConfigError::param("CBF_MU", e))?;
+                let config = HierarchicalConfig {
+                    quad,
+                    kp,
+                    kd,
+                    mu_s: mu,
+                    blend_band_m2: p.get(Id::CBF_BAND),
+                    max_accel_m_s2: max_nominal,
+                    max_tilt_rad: p.get(Id::GRD_TILT_MAX).to_radians(),
+                    min_thrust_n: p.get(Id::GRD_THR_MIN),
+                    max_thrust_n: max_thrust(p),
+                    attitude,
+                };
+                let c = HierarchicalController::new(config)
+                    .map_err(|e| ConfigError::param(guard_param(e.field()), e))?;
+                (Law::Hierarchical(c), Some(mixer))
+            }
+            Airframe::QuadDfl => {
+                let (quad, mixer) = quad_params(p)?;
+                let poles = [
+                    p.get(Id::TRK_POLE1),
+                    p.get(Id::TRK_POLE2),
+                    p.get(Id::TRK_POLE3),
+                    p.get(Id::TRK_POLE4),
+                ];
+                let tracking = ChainTracking::from_real_poles(poles)
+                    .map_err(|e| ConfigError::param("TRK_POLE1", e))?;
+                let yaw = YawTracking::from_double_pole(p.get(Id::TRK_YAW_LAM))
+                    .map_err(|e| ConfigError::param("TRK_YAW_LAM", e))?;
+                let gains = BarrierGains::remark4(p.get(Id::CBF_MU), p.get(Id::CBF_Q)).map_err(|e| {
+                    ConfigError::param(if e.field() == "q" { "CBF_Q" } else { "CBF_MU" }, e)
+                })?;
+                let filter = BarrierFilter::new(gains, p.get(Id::CBF_BAND))
+                    .map_err(|e| ConfigError::param("CBF_BAND", e))?;
+                let mut limits = DflLimits::for_vehicle(&quad);
+                limits.max_nominal_snap_m_s4 = max_nominal;
+                limits.min_thrust_n = p.get(Id::GRD_THR_MIN);
+                limits.max_thrust_n = max_thrust(p);
+                limits.max_tilt_rad = p.get(Id::GRD_TILT_MAX).to_radians();
+                let controller = DflController::new(quad, tracking, yaw, filter, limits)
+                    .map_err(|e| ConfigError::param(guard_param(e.field()), e))?;
+                let compensator = controller.engage(state);
+                (Law::Dfl { controller, compensator }, Some(mixer))
+            }
+        };
+        Ok(Self { airframe, law, mixer })
+    }
+
+    /// The airframe.
+    pub fn airframe(&self) -> Airframe {
+        self.airframe
+    }
+
+    /// One control step of `dt_s` at reference sample `r`.
+    pub fn step(
+        &mut self,
+        state: &BodyState,
+        r: &ReferenceSample<f32>,
+        obstacles: &[Obstacle<f32>],
+        dt_s: f32,
+    ) -> TickOutput {
+        let mut d = TickDiagnostics {
+            ref_pos_ned_m: r.pos_ned_m.into(),
+            ref_yaw_rad: r.yaw_rad,
+            speed_cmd_m_s: f32::NAN,
+            turn_rate_cmd_rad_s: f32::NAN,
+            thrust_n: f32::NAN,
+            ..TickDiagnostics::default()
+        };
+        let mut controls = [0.0f32; 16];
+        let filter: FilterDiagnostics<f32> = match &mut self.law {
+            Law::PointMass(c) => {
+                let z = [state.pos_ned_m, state.vel_ned_m_s];
+                let out = c.step(&z, r, obstacles);
+                d.command_ned = out.accel_ned_m_s2.into();
+                d.nominal_ned = out.nominal_ned_m_s2.into();
+                d.nominal_limited = out.nominal_limited;
+                controls[..3].copy_from_slice(out.accel_ned_m_s2.as_slice());
+                out.filter
+            }
+            Law::Unicycle { controller, compensator } => {
+                let rot = state.rotation().into_inner();
+                let pose = UnicyclePose { pos_ned_m: state.pos_ned_m, heading_rad: heading_rad(&rot) };
+                let out = controller.step(compensator, &pose, r, obstacles, dt_s);
+                d.command_ned = out.accel_ned_m_s2.into();
+                d.controller_flags = u32::from(out.flags.bits());
+                d.nominal_limited = out.flags.contains(UnicycleFlags::NOMINAL_LIMITED);
+                d.speed_cmd_m_s = out.speed_m_s;
+                d.turn_rate_cmd_rad_s = out.turn_rate_rad_s;
+                controls[0] = out.speed_m_s;
+                controls[1] = out.turn_rate_rad_s;
+                out.filter
+            }
+            Law::Hierarchical(c) => {
+                let out = c.step(state, r, obstacles);
+                d.command_ned = out.accel_cmd_ned_m_s2.into();
+                d.nominal_ned = out.accel_nominal_ned_m_s2.into();
+                d.controller_flags = u32::from(out.flags.bits());
+                d.nominal_limited = out.flags.contains(HierarchicalFlags::NOMINAL_LIMITED);
+                d.thrust_n = out.command.thrust_n;
+                if let Some(m) = &self.mixer {
+                    let mix = m.mix_command(&out.command);
+                    controls[..4].copy_from_slice(&mix.motor_commands);
+                    d.saturated = mix.saturated;
+                }
+                out.filter
+            }
+            Law::Dfl { controller, compensator } => {
+                let out = controller.step(compensator, state, r, obstacles, dt_s);
+                d.command_ned = out.snap_ned_m_s4.into();
+                d.nominal_ned = out.nominal_snap_ned_m_s4.into();
+                d.controller_flags = u32::from(out.flags.bits());
+                d.nominal_limited = out.flags.contains(DflFlags::NOMINAL_LIMITED);
+                d.thrust_n = out.command.thrust_n;
+                if let Some(m) = &self.mixer {
+                    let mix = m.mix_command(&out.command);
+                    compensator.accept_applied(mix.applied_thrust_n);
+                    controls[..4].copy_from_slice(&mix.motor_commands);
+                    d.saturated = mix.saturated;
+                }
+                out.filter
+            }
+        };
+        d.filter_active = filter.filter_active;
+        d.filter_flags = filter.flags.bits();
+        d.min_h_minus_delta_m2 = filter.min_h_minus_delta_m2.unwrap_or(f32::INFINITY);
+        match filter.active {
+            Some(a) => {
+                d.active_obstacle = a.index as i32;
+                d.blend_weight = a.blend_weight;
+                d.c_applied = a.c_applied;
+                d.active_h_m2 = a.h_m2;
+                d.active_distance_m = a.distance_m;
+                d.guaranteed_distance_m = libm::sqrtf(a.guaranteed_distance_sq_m2);
+            }
+            None => {
+                d.active_obstacle = -1;
+                d.c_applied = f32::NAN;
+                d.active_h_m2 = f32::INFINITY;
+                d.active_distance_m = f32::INFINITY;
+                d.guaranteed_distance_m = f32::INFINITY;
+            }
+        }
+        d.obstacles = obstacles.len() as u32;
+        TickOutput { controls, diag: d }
+    }
+}

@@ -1,0 +1,15 @@
+//! cbfly's firmware runtime: the autopilot around the control core — parameters, commander,
+//! obstacle table, mission (fence) protocol, the flight controller and the tick — as pure
+//! computation ([`autopilot`]), and (feature `std`) the executive that runs it against a
+//! transport on the monotonic clock, in lockstep or in real time ([`executive`]).
+#![cfg_attr(not(feature = "std"), no_std)]
+
+pub mod autopilot;
+pub mod commander;
+#[cfg(feature = "std")]
+pub mod executive;
+pub mod flight;
+pub mod mission;
+pub mod obstacles;
+pub mod outbox;
+pub mod params;

@@ -1,0 +1,258 @@
+//! The mission protocol's geofence part (mission_type FENCE = 1), as MAVSDK and
+//! QGroundControl speak it (reference/mavlink-interop.md §3):
+//! upload MISSION_COUNT → (MISSION_REQUEST_INT → MISSION_ITEM_INT) × N → MISSION_ACK; download
+//! MISSION_REQUEST_LIST → MISSION_COUNT → (REQUEST_INT → ITEM_INT) × N; MISSION_CLEAR_ALL →
+//! MISSION_ACK.
+//!
+//! Only circle exclusions (MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION, 5004: param1 = radius m, x/y =
+//! lat/lon degE7, frames 0, 3, 5, 6) become obstacles; a return point (5000) is accepted and
+//! ignored; other fence items (polygons, inclusion circles) are refused with
+//! MAV_MISSION_UNSUPPORTED, since the barrier has no inside-of-region form yet. A bad item ends
+//! the transfer with an error ACK and leaves the fence as it was. An upload that stops
+//! half-way is re-requested every 0.5 s up to 5 times, then dropped. Plain missions (type 0)
+//! and rally points (type 2) are not supported: their uploads get MAV_MISSION_UNSUPPORTED,
+//! their downloads a count of 0.
+
+use cbfly_link::geo::{e7_to_deg, GeoPoint, LocalFrame};
+use cbfly_link::messages::{MissionAck, MissionCount, MissionItemInt, MissionRequestInt};
+use heapless::Vec;
+use nalgebra::Vector3;
+
+use crate::obstacles::MAX_OBSTACLES;
+use crate::outbox::Outbox;
+
+/// MAV_MISSION_TYPE_FENCE.
+pub const MISSION_TYPE_FENCE: u8 = 1;
+/// MAV_CMD_NAV_FENCE_RETURN_POINT.
+pub const CMD_FENCE_RETURN_POINT: u16 = 5000;
+/// MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION.
+pub const CMD_FENCE_CIRCLE_EXCLUSION: u16 = 5004;
+
+/// MAV_MISSION_RESULT values used here.
+pub mod result {
+    /// Accepted.
+    pub const ACCEPTED: u8 = 0;
+    /// Generic error.
+    pub const ERROR: u8 = 1;
+    /// Unsupported mission type or command.
+    pub const UNSUPPORTED: u8 = 3;
+    /// Out of storage.
+    pub const NO_SPACE: u8 = 4;
+    /// A parameter is invalid.
+    pub const INVALID_PARAM1: u8 = 6;
+    /// A coordinate is invalid.
+    pub const INVALID_PARAM5_X: u8 = 10;
+    /// Item out of sequence.
+    pub const INVALID_SEQUENCE: u8 = 13;
+    /// The transfer was cancelled.
+    pub const OPERATION_CANCELLED: u8 = 15;
+    /// The item's frame is not supported.
+    pub const UNSUPPORTED_FRAME: u8 = 2;
+}
+
+/// Who is uploading.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Peer {
+    /// System id.
+    pub system_id: u8,
+    /// Component id.
+    pub component_id: u8,
+}
+
+#[derive(Debug, Clone)]
+struct Upload {
+    peer: Peer,
+    count: u16,
+    next: u16,
+    items: Vec<MissionItemInt, MAX_OBSTACLES>,
+    last_request_us: u64,
+    retries: u8,
+}
+
+/// The fence server.
+#[derive(Debug, Clone)]
+pub struct FenceServer {
+    frame: LocalFrame,
+    items: Vec<MissionItemInt, MAX_OBSTACLES>,
+    upload: Option<Upload>,
+}
+
+/// A fence change to apply: the exclusion circles (centre NED, radius m).
+pub type Circles = Vec<(Vector3<f32>, f32), MAX_OBSTACLES>;
+
+const RETRY_US: u64 = 500_000;
+const MAX_RETRIES: u8 = 5;
+
+impl FenceServer {
+    /// A server projecting lat/lon about `frame`'s home.
+    pub fn new(frame: LocalFrame) -> Self {
+        Self { frame, items: Vec::new(), upload: None }
+    }
+
+    /// The stored fence items.
+    pub fn items(&self) -> &[MissionItemInt] {
+        &self.items
+    }
+
+    fn ack(out: &mut Outbox, peer: Peer, mission_type: u8, result: u8) {
+        out.push(&MissionAck {
+            target_system: peer.system_id,
+            target_component: peer.component_id,
+            type_: result,
+            mission_type,
+            ..Default::default()
+        });
+    }
+
+    fn request(out: &mut Outbox, peer: Peer, seq: u16) {
+        out.push(&MissionRequestInt {
+            seq,
+            target_system: peer.system_id,
+            target_component: peer.component_id,
+            mission_type: MISSION_TYPE_FENCE,
+        });
+    }
+
+    /// MISSION_COUNT: starts an upload. Returns circles when the upload is empty (a clear).
+    pub fn on_count(&mut self, m: &MissionCount, peer: Peer, now_us: u64, out: &mut Outbox) -> Option<Circles> {
+        if m.mission_type != MISSION_TYPE_FENCE {
+            Self::ack(out, peer, m.mission_type, result::UNSUPPORTED);
+            return None;
+        }
+        if m.count as usize > MAX_OBSTACLES {
+            Self::ack(out, peer, m.mission_type, result::NO_SPACE);
+            return None;
+        }
+        if m.count == 0 {
+            self.items.clear();
+            self.upload = None;
+            Self::ack(out, peer, MISSION_TYPE_FENCE, result::ACCEPTED);
+            return Some(Circles::new());
+        }
+        self.upload = Some(Upload { peer, count: m.count, next: 0, items: Vec::new(), last_request_us: now_us, retries: 0 });
+        Self::request(out, peer, 0);
+        None
+    }
+
+    /// MISSION_ITEM_INT: the next item of an upload. Returns the circles when the upload
+    /// completes.
+    pub fn on_item(&mut self, m: &MissionItemInt, peer: Peer, now_us: u64, out: &mut Outbox) -> Option<Circles> {
+        if m.mission_type != MISSION_TYPE_FENCE {
+            return None;
+        }
+        let up = self.upload.as_mut()?;
+        if up.peer != peer {
+            return None;
+        }
+        if m.seq != up.next {
+            // A repeat of an item already taken (our request crossed it): ask again.
+            if m.seq < up.next {
+                Self::request(out, peer, up.next);
+            }
+            return None;
+        }
+        if let Err(code) = self.check(m) {
+            self.upload = None;
+            Self::ack(out, peer, MISSION_TYPE_FENCE, code);
+            return None;
+        }
+        let up = self.upload.as_mut()?;
+        let _ = up.items.push(*m);
+        up.next += 1;
+        up.last_request_us = now_us;
+        up.retries = 0;
+        if up.next < up.count {
+            Self::request(out, peer, up.next);
+            return None;
+        }
+        let up = self.upload.take()?;
+        self.items = up.items;
+        Self::ack(out, peer, MISSION_TYPE_FENCE, result::ACCEPTED);
+        Some(self.circles())
+    }
+
+    fn check(&self, m: &MissionItemInt) -> Result<(), u8> {
+        match m.command {
+            CMD_FENCE_RETURN_POINT => Ok(()),
+            CMD_FENCE_CIRCLE_EXCLUSION => {
+                if !matches!(m.frame, 0 | 3 | 5 | 6) {
+                    return Err(result::UNSUPPORTED_FRAME);
+                }
+                if !(m.param1.is_finite() && m.param1 > 0.0) {
+                    return Err(result::INVALID_PARAM1);
+                }
+                let lat = e7_to_deg(m.x);
+                if !(lat.abs() < 90.0) || m.y.unsigned_abs() > 1_800_000_000 {
+                    return Err(result::INVALID_PARAM5_X);
+                }
+                Ok(())
+            }
+            _ => Err(result::UNSUPPORTED),
+        }
+    }
+
+    /// The stored exclusion circles in local NED.
+    pub fn circles(&self) -> Circles {
+        let mut out = Circles::new();
+        for m in self.items.iter().filter(|m| m.command == CMD_FENCE_CIRCLE_EXCLUSION) {
+            let ned = self.frame.to_ned(&GeoPoint { lat_deg: e7_to_deg(m.x), lon_deg: e7_to_deg(m.y), alt_m: 0.0 });
+            let _ = out.push((Vector3::new(ned[0] as f32, ned[1] as f32, 0.0), m.param1));
+        }
+        out
+    }
+
+    /// MISSION_CLEAR_ALL. Returns the (empty) circles when the fence was cleared.
+    pub fn on_clear(&mut self, mission_type: u8, peer: Peer, out: &mut Outbox) -> Option<Circles> {
+        Self::ack(out, peer, mission_type, result::ACCEPTED);
+        if mission_type == MISSION_TYPE_FENCE || mission_type == 255 {
+            self.items.clear();
+            self.upload = None;
+            return Some(Circles::new());
+        }
+        None
+    }
+
+    /// MISSION_REQUEST_LIST: the count of a download.
+    pub fn on_request_list(&self, mission_type: u8, peer: Peer, out: &mut Outbox) {
+        let count = if mission_type == MISSION_TYPE_FENCE { self.items.len() as u16 } else { 0 };
+        out.push(&MissionCount {
+            count,
+            target_system: peer.system_id,
+            target_component: peer.component_id,
+            mission_type,
+            ..Default::default()
+        });
+    }
+
+    /// MISSION_REQUEST_INT during a download: the item.
+    pub fn on_request_item(&self, m: &MissionRequestInt, peer: Peer, out: &mut Outbox) {
+        match self.items.get(m.seq as usize) {
+            Some(item) if m.mission_type == MISSION_TYPE_FENCE => {
+                let mut it = *item;
+                it.target_system = peer.system_id;
+                it.target_component = peer.component_id;
+                it.seq = m.seq;
+                out.push(&it);
+            }
+            _ => Self::ack(out, peer, m.mission_type, result::INVALID_SEQUENCE),
+        }
+    }
+
+    /// Re-requests a stalled upload item, or gives the upload up.
+    pub fn poll(&mut self, now_us: u64, out: &mut Outbox) {
+        let Some(up) = self.upload.as_mut() else { return };
+        if now_us.saturating_sub(up.last_request_us) < RETRY_US {
+            return;
+        }
+        if up.retries >= MAX_RETRIES {
+            let peer = up.peer;
+            self.upload = None;
+            Self::ack(out, peer, MISSION_TYPE_FENCE, result::OPERATION_CANCELLED);
+            return;
+        }
+        up.retries += 1;
+        up.last_request_us = now_us;
+        let (peer, seq) = (up.peer, up.next);
+        Self::request(out, peer, seq);
+    }
+}
