@@ -55,7 +55,7 @@ def main():
     w("// ardupilotmega dialect). Do not edit by hand.")
     w("//! The MAVLink messages cbfly handles: one plain struct per message, fields in wire order,")
     w("//! with MAVLink 2 payload truncation on encode and zero extension on decode.")
-    w("#![allow(missing_docs)]")
+    w("#![allow(missing_docs, clippy::derivable_impls, clippy::field_reassign_with_default)]")
     w("")
     w("use crate::codec::{PayloadReader, PayloadWriter};")
     w("use crate::Message;")

@@ -18,5 +18,7 @@ pub mod output;
 pub mod plant;
 pub mod png;
 pub mod scenario;
+pub mod sitl;
 pub mod summary;
 pub mod svg;
+pub mod tlog;

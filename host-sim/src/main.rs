@@ -1,28 +1,51 @@
-//! `cbfly-sim`: runs a scenario and writes its outputs.
+//! `cbfly-sim`: runs a scenario end to end and writes its outputs.
 //!
 //! ```text
-//! cbfly-sim run [SCENARIO.toml] [--transport inproc] [--out DIR] [--quiet]
+//! cbfly-sim run [SCENARIO.toml] [--transport iceoryx2[:NAME]|udp[:HOST:PORT]|serial:PATH[:BAUD]|inproc|reference]
+//!               [--firmware spawn|external] [--firmware-link SPEC] [--realtime] [--duration S]
+//!               [--out DIR] [--quiet]
+//! cbfly-sim firmware ARGS...   (the firmware itself, as cbfly-fw ARGS...)
 //! ```
 //!
-//! Without a scenario it runs `host-sim/scenarios/example4-quadrotor-dfl.toml`. It writes
-//! `DIR` (default `out/<scenario name>/`): summary.json, trajectory.csv, run.png, run.svg.
-//! Exit status: 0 on success, 1 when the run failed, 2 on a usage or scenario error.
+//! Without a scenario it flies `host-sim/scenarios/example4-quadrotor-dfl.toml` against a
+//! `cbfly-fw` process it starts, over iceoryx2, in lockstep. It writes `DIR` (default
+//! `out/<scenario name>/`): summary.json, trajectory.csv, flight.tlog, run.png, run.svg.
+//! Exit status: 0 on success, 1 when the run failed (outputs so far written), 2 on a usage or
+//! scenario error.
 
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
+use cbfly_link::transport::TransportSpec;
 use cbfly_sim::scenario::Scenario;
+use cbfly_sim::sitl::bridge::{self, Firmware, SitlOptions};
+use cbfly_sim::summary::FirmwareSummary;
 use cbfly_sim::{closed_loop, output, summary};
 
-const USAGE: &str =
-    "usage: cbfly-sim run [SCENARIO.toml] [--transport inproc] [--out DIR] [--quiet]
+const USAGE: &str = "usage: cbfly-sim run [SCENARIO.toml] [--transport T] [--firmware spawn|external]
+                     [--firmware-link SPEC] [--realtime] [--duration S] [--out DIR] [--quiet]
 
-Runs SCENARIO (default: the paper's Example 4, host-sim/scenarios/example4-quadrotor-dfl.toml)
-and writes DIR (default out/<scenario name>/): summary.json, trajectory.csv, run.png, run.svg.
+Flies SCENARIO (default: the paper's Example 4, host-sim/scenarios/example4-quadrotor-dfl.toml)
+against the cbfly firmware and writes DIR (default out/<scenario name>/): summary.json,
+trajectory.csv, flight.tlog, run.png, run.svg.
 
-  --transport inproc   the firmware's controller in this process (the only transport so far)
+  --transport T        the simulator link (default iceoryx2):
+                         iceoryx2[:NAME]      shared memory (NAME default cbfly-<pid>, or cbfly
+                                              with --firmware external)
+                         udp[:HOST:PORT]      UDP; the simulator binds HOST:PORT (default
+                                              127.0.0.1:4560, port 0 picks a free one)
+                         serial:PATH[:BAUD]   a serial line (give the firmware's end with
+                                              --firmware-link serial:OTHER, or run it external)
+                         inproc               the firmware in a thread of this process, same frames
+                         reference            no firmware: the paper's loop in f64 on the exact state
+  --firmware spawn     start cbfly-fw (next to cbfly-sim, or $CBFLY_FW) (default)
+  --firmware external  connect to a cbfly-fw started by hand (cbfly-fw --sim SPEC)
+  --firmware-link SPEC the --sim argument for the started firmware (default: the same link)
+  --realtime           simulator and firmware both on the wall clock (default: lockstep)
+  --duration S         fly only the first S seconds of the scenario
+  --inject-faults N    testing aid: every N ticks send the firmware four malformed frames
   --out DIR            where to write the outputs
   --quiet              no progress on stderr";
 
@@ -33,31 +56,64 @@ struct Args {
     scenario: PathBuf,
     out: Option<PathBuf>,
     quiet: bool,
+    transport: String,
+    firmware: String,
+    firmware_link: Option<String>,
+    realtime: bool,
+    duration_s: Option<f64>,
+    inject_faults: Option<u64>,
 }
 
 fn parse_args(args: &[String]) -> Result<Args, String> {
     let mut it = args.iter();
     match it.next().map(String::as_str) {
         Some("run") => {}
-        Some("-h" | "--help" | "help") => return Err(String::new()),
-        Some(other) => return Err(format!("unknown command {other:?}")),
-        None => return Err("missing command".into()),
+        Some("-h" | "--help") | None => return Err(String::new()),
+        Some(other) => return Err(format!("unknown command {other:?} (expected run)")),
     }
     let mut scenario = None;
     let mut out = None;
     let mut quiet = false;
+    let mut transport = "iceoryx2".to_string();
+    let mut firmware = "spawn".to_string();
+    let mut firmware_link = None;
+    let mut realtime = false;
+    let mut duration_s = None;
+    let mut inject_faults = None;
     while let Some(a) = it.next() {
         match a.as_str() {
-            "--transport" => match it.next().map(String::as_str) {
-                Some("inproc") => {}
-                Some(t) => {
-                    return Err(format!(
-                        "--transport {t}: not available yet; this build flies in process only \
-                         (--transport inproc)"
-                    ))
+            "--transport" => transport = it.next().ok_or("--transport needs a value")?.clone(),
+            "--firmware" => {
+                firmware = it
+                    .next()
+                    .ok_or("--firmware needs spawn or external")?
+                    .clone();
+                if firmware != "spawn" && firmware != "external" {
+                    return Err(format!("--firmware {firmware}: expected spawn or external"));
                 }
-                None => return Err("--transport needs a value".into()),
-            },
+            }
+            "--firmware-link" => {
+                firmware_link = Some(it.next().ok_or("--firmware-link needs a link")?.clone())
+            }
+            "--realtime" => realtime = true,
+            "--duration" => {
+                let v = it.next().ok_or("--duration needs seconds")?;
+                let d: f64 = v
+                    .parse()
+                    .map_err(|_| format!("--duration {v}: not a number"))?;
+                if !(d.is_finite() && d > 0.0) {
+                    return Err(format!(
+                        "--duration {v}: must be a positive number of seconds"
+                    ));
+                }
+                duration_s = Some(d);
+            }
+            "--inject-faults" => {
+                let v = it.next().ok_or("--inject-faults needs a tick count")?;
+                inject_faults = Some(v.parse::<u64>().ok().filter(|&n| n > 0).ok_or(format!(
+                    "--inject-faults {v}: expected a positive tick count"
+                ))?);
+            }
             "--out" => out = Some(PathBuf::from(it.next().ok_or("--out needs a directory")?)),
             "--quiet" | "-q" => quiet = true,
             "-h" | "--help" => return Err(String::new()),
@@ -74,11 +130,65 @@ fn parse_args(args: &[String]) -> Result<Args, String> {
             .unwrap_or_else(|| Path::new(SCENARIO_DIR).join("example4-quadrotor-dfl.toml")),
         out,
         quiet,
+        transport,
+        firmware,
+        firmware_link,
+        realtime,
+        duration_s,
+        inject_faults,
     })
+}
+
+/// The SITL options for `--transport`, `--firmware`; `None` for the reference loop.
+fn sitl_options(a: &Args) -> Result<Option<SitlOptions>, String> {
+    let external = a.firmware == "external";
+    let firmware = if external {
+        Firmware::External
+    } else {
+        Firmware::Spawn {
+            link: a.firmware_link.clone(),
+        }
+    };
+    let t = a.transport.as_str();
+    let link = match t {
+        "reference" => return Ok(None),
+        "inproc" => {
+            return Ok(Some(SitlOptions {
+                link: None,
+                firmware: Firmware::InProcess,
+                realtime: a.realtime,
+                verbose: !a.quiet,
+                inject_faults_every: a.inject_faults,
+            }))
+        }
+        "iceoryx2" => {
+            let name = if external {
+                "cbfly".to_string()
+            } else {
+                format!("cbfly-{}", std::process::id())
+            };
+            TransportSpec::Iceoryx2(name)
+        }
+        "udp" => "udp:127.0.0.1:4560".parse().map_err(|e| format!("{e}"))?,
+        _ => t.parse().map_err(|e| format!("--transport {t}: {e}"))?,
+    };
+    if matches!(link, TransportSpec::Serial { .. }) && !external && a.firmware_link.is_none() {
+        return Err("--transport serial:PATH needs the firmware's end of the line: --firmware-link serial:OTHER, or --firmware external".into());
+    }
+    Ok(Some(SitlOptions {
+        link: Some(link),
+        firmware,
+        realtime: a.realtime,
+        verbose: !a.quiet,
+        inject_faults_every: a.inject_faults,
+    }))
 }
 
 fn main() -> ExitCode {
     let argv: Vec<String> = std::env::args().skip(1).collect();
+    if argv.first().map(String::as_str) == Some("firmware") {
+        return cbfly_runtime::cli::main(argv.into_iter().skip(1));
+    }
     let args = match parse_args(&argv) {
         Ok(a) => a,
         Err(e) if e.is_empty() => {
@@ -90,8 +200,20 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    let sitl = match sitl_options(&args) {
+        Ok(o) => o,
+        Err(e) => {
+            eprintln!("cbfly-sim: {e}\n\n{USAGE}");
+            return ExitCode::from(2);
+        }
+    };
     let scenario = match Scenario::load(&args.scenario) {
-        Ok(s) => s,
+        Ok(mut s) => {
+            if let Some(d) = args.duration_s {
+                s.ticks = s.ticks.min((d / s.dt_s).round() as usize);
+            }
+            s
+        }
         Err(e) => {
             eprintln!("cbfly-sim: scenario refused: {e}");
             return ExitCode::from(2);
@@ -134,18 +256,59 @@ fn main() -> ExitCode {
             }
         }
     };
-    let records = match closed_loop::run(&scenario, &mut progress) {
-        Ok(r) => r,
-        Err(e) => {
-            eprintln!("\ncbfly-sim: {}: {}", e.path, e.message);
-            return ExitCode::from(1);
+    let (records, firmware, error) = match &sitl {
+        None => match closed_loop::run(&scenario, &mut progress) {
+            Ok(r) => (r, None, None),
+            Err(e) => {
+                eprintln!("\ncbfly-sim: {}: {}", e.path, e.message);
+                return ExitCode::from(1);
+            }
+        },
+        Some(opts) => {
+            if let Err(e) = std::fs::create_dir_all(&out) {
+                eprintln!("cbfly-sim: cannot create {}: {e}", out.display());
+                return ExitCode::from(1);
+            }
+            match bridge::run(&scenario, opts, &out.join("flight.tlog"), &mut progress) {
+                Ok(run) => {
+                    let r = run.report;
+                    let fw = FirmwareSummary {
+                        timing: if opts.realtime {
+                            "realtime"
+                        } else {
+                            "lockstep"
+                        }
+                        .into(),
+                        ticks: u64::from(r.ticks),
+                        deadline_misses: u64::from(r.deadline_misses),
+                        max_compute_us: r.max_compute_us,
+                        mean_compute_us: r.mean_compute_us,
+                        link_errors: u64::from(r.link_errors),
+                        sim_link_errors: u64::from(r.sim_link_errors),
+                        sim_late_steps: u64::from(r.sim_late_steps),
+                        sim_max_late_us: r.sim_max_late_us,
+                    };
+                    (run.records, Some(fw), run.error)
+                }
+                Err(e) => {
+                    eprintln!("\ncbfly-sim: {e}");
+                    return ExitCode::from(1);
+                }
+            }
         }
     };
     let wall_s = started.elapsed().as_secs_f64();
     if show && tty {
         eprintln!();
     }
-    let summary = summary::summarize(&scenario, &records, wall_s);
+    let mut summary = summary::summarize(&scenario, &records, wall_s);
+    summary.transport = args.transport.clone();
+    if let Some(fw) = &firmware {
+        summary.deadline_misses = fw.deadline_misses;
+        summary.link_errors = fw.link_errors;
+    }
+    summary.firmware = firmware;
+    summary.error = error.clone();
     match output::write_run(&out, &scenario, &records, &summary) {
         Ok(files) => {
             // A closed stdout (e.g. `| head`) is not an error of the run.
@@ -167,7 +330,13 @@ fn main() -> ExitCode {
                 files.trajectory.display(),
                 files.picture_png.display()
             );
-            ExitCode::SUCCESS
+            match error {
+                None => ExitCode::SUCCESS,
+                Some(e) => {
+                    eprintln!("cbfly-sim: the run stopped early: {e}");
+                    ExitCode::from(1)
+                }
+            }
         }
         Err(e) => {
             eprintln!("cbfly-sim: cannot write {}: {e}", out.display());

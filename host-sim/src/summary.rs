@@ -80,6 +80,34 @@ pub struct Summary {
     pub realtime_factor: f64,
     /// Scenario warnings.
     pub warnings: Vec<String>,
+    /// What the firmware reported (SITL transports; absent for the reference loop).
+    pub firmware: Option<FirmwareSummary>,
+    /// Why the run stopped early (the records up to then are written); absent when it ran to
+    /// the end.
+    pub error: Option<String>,
+}
+
+/// The firmware's side of a SITL run.
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct FirmwareSummary {
+    /// `lockstep` or `realtime`.
+    pub timing: String,
+    /// Ticks the firmware ran (its own counter, set-up tick included).
+    pub ticks: u64,
+    /// Real-time ticks that ended after their next deadline (the firmware's count).
+    pub deadline_misses: u64,
+    /// Largest tick compute time \[µs\] (from the tick's start to its actuator message).
+    pub max_compute_us: f64,
+    /// Mean tick compute time \[µs\].
+    pub mean_compute_us: f64,
+    /// Frames the firmware dropped on the simulator link.
+    pub link_errors: u64,
+    /// Frames the simulator dropped from the firmware.
+    pub sim_link_errors: u64,
+    /// Real time: simulator steps that started more than a period late.
+    pub sim_late_steps: u64,
+    /// Real time: the largest lateness of a simulator step \[µs\].
+    pub sim_max_late_us: f64,
 }
 
 /// Longest stall condition: speed below this \[m/s\]…
@@ -116,6 +144,8 @@ pub fn summarize(scenario: &Scenario, records: &[Record], wall_time_s: f64) -> S
         max_tilt_deg: 0.0,
         deadline_misses: 0,
         link_errors: 0,
+        firmware: None,
+        error: None,
         wall_time_s,
         realtime_factor: 0.0,
         warnings: scenario.warnings.clone(),

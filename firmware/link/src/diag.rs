@@ -105,7 +105,12 @@ impl TickDiagnostics {
         d[28] = self.active_obstacle as f32;
         d[29] = self.mode as f32;
         d[30] = self.link_errors as f32;
-        DebugFloatArray { time_usec, array_id: DIAG_ARRAY_ID, name: *DIAG_NAME, data: d }
+        DebugFloatArray {
+            time_usec,
+            array_id: DIAG_ARRAY_ID,
+            name: *DIAG_NAME,
+            data: d,
+        }
     }
 
     /// Unpacks a DEBUG_FLOAT_ARRAY; `None` unless it is the tick diagnostics.

@@ -65,6 +65,28 @@ impl Frame {
         &self.payload[..self.len as usize]
     }
 
+    /// The frame's bytes as a MAVLink 2 frame (unsigned), e.g. for a telemetry log; returns
+    /// the length. A MAVLink 2 frame re-encodes to exactly the bytes it arrived as.
+    pub fn to_bytes(&self, out: &mut [u8; MAX_FRAME_LEN]) -> usize {
+        let len = self.len as usize;
+        let extra = crc_extra(self.message_id).unwrap_or(0);
+        out[0] = STX_V2;
+        out[1] = self.len;
+        out[2] = 0;
+        out[3] = 0;
+        out[4] = self.header.sequence;
+        out[5] = self.header.system_id;
+        out[6] = self.header.component_id;
+        out[7..10].copy_from_slice(&self.message_id.to_le_bytes()[..3]);
+        out[HEADER_LEN_V2..HEADER_LEN_V2 + len].copy_from_slice(self.payload());
+        let crc = Crc16::new()
+            .add_all(&out[1..HEADER_LEN_V2 + len])
+            .add(extra)
+            .value();
+        out[HEADER_LEN_V2 + len..HEADER_LEN_V2 + len + 2].copy_from_slice(&crc.to_le_bytes());
+        HEADER_LEN_V2 + len + 2
+    }
+
     /// The message, if this frame carries an `M`.
     pub fn decode<M: Message>(&self) -> Option<M> {
         (self.message_id == M::ID).then(|| M::read_payload(&mut PayloadReader::new(self.payload())))
@@ -140,6 +162,7 @@ impl Default for FrameParser {
     }
 }
 
+#[allow(clippy::large_enum_variant)] // lives on the stack for one scan step
 enum Scan {
     /// A frame at the start of the buffer, this long.
     Frame(Frame, usize),

@@ -12,7 +12,9 @@
 
 pub mod codec;
 pub mod crc;
+pub mod diag;
 pub mod frame;
+pub mod geo;
 pub mod messages;
 #[cfg(feature = "std")]
 pub mod transport;

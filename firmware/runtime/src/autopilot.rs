@@ -25,14 +25,16 @@ use cbfly_link::geo::LocalFrame;
 use cbfly_link::messages::{
     AutopilotVersion, CommandAck, CommandLong, DebugFloatArray, Heartbeat, HilActuatorControls,
     HilSensor, HomePosition, MissionClearAll, MissionCount, MissionItemInt, MissionRequestInt,
-    MissionRequestList, ObstacleDistance3d, Odometry, ParamRequestList, ParamRequestRead,
-    ParamSet, ParamValue, Statustext,
+    MissionRequestList, ObstacleDistance3d, Odometry, ParamRequestList, ParamRequestRead, ParamSet,
+    ParamValue, Statustext,
 };
 use cbfly_link::{Frame, Message};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
 use crate::commander::{Commander, Mode};
-use crate::flight::{onboard_reference, BodyState, ConfigError, Flight, OnboardReference, TickOutput};
+use crate::flight::{
+    onboard_reference, BodyState, ConfigError, Flight, OnboardReference, TickOutput,
+};
 use crate::mission::{FenceServer, Peer};
 use crate::obstacles::{Clearance, Obstacles, FRAME_LOCAL_NED};
 use crate::outbox::{Outbox, SYSTEM_ID};
@@ -112,11 +114,18 @@ fn text(msg: &str) -> [u8; 50] {
 }
 
 fn statustext(out: &mut Outbox, sev: u8, msg: &str) {
-    out.push(&Statustext { severity: sev, text: text(msg), ..Default::default() });
+    out.push(&Statustext {
+        severity: sev,
+        text: text(msg),
+        ..Default::default()
+    });
 }
 
 fn peer(frame: &Frame) -> Peer {
-    Peer { system_id: frame.header.system_id, component_id: frame.header.component_id }
+    Peer {
+        system_id: frame.header.system_id,
+        component_id: frame.header.component_id,
+    }
 }
 
 fn for_us(target_system: u8) -> bool {
@@ -128,7 +137,21 @@ pub fn body_from_odometry(o: &Odometry) -> Option<BodyState> {
     if o.frame_id != FRAME_LOCAL_NED || o.child_frame_id != FRAME_LOCAL_NED {
         return None;
     }
-    let all = [o.x, o.y, o.z, o.q[0], o.q[1], o.q[2], o.q[3], o.vx, o.vy, o.vz, o.rollspeed, o.pitchspeed, o.yawspeed];
+    let all = [
+        o.x,
+        o.y,
+        o.z,
+        o.q[0],
+        o.q[1],
+        o.q[2],
+        o.q[3],
+        o.vx,
+        o.vy,
+        o.vz,
+        o.rollspeed,
+        o.pitchspeed,
+        o.yawspeed,
+    ];
     if !all.iter().all(|v| v.is_finite()) {
         return None;
     }
@@ -218,7 +241,9 @@ impl Autopilot {
     /// state is older than `COM_STATE_LOSS`. Returns whether it triggered now.
     pub fn check_state_loss(&mut self, now_us: u64, out: &mut Outbox) -> bool {
         let Some(s) = self.state else { return false };
-        if self.commander.state_lost || now_us.saturating_sub(s.received_mono_us) <= self.state_loss_us() {
+        if self.commander.state_lost
+            || now_us.saturating_sub(s.received_mono_us) <= self.state_loss_us()
+        {
             return false;
         }
         self.commander.state_loss();
@@ -227,7 +252,11 @@ impl Autopilot {
         self.last_tick_us = None;
         self.obstacles.clear_sensed();
         self.stats.state_losses += 1;
-        statustext(out, severity::ERROR, "state lost: motors stopped, waiting for a simulator");
+        statustext(
+            out,
+            severity::ERROR,
+            "state lost: motors stopped, waiting for a simulator",
+        );
         true
     }
 
@@ -257,7 +286,11 @@ impl Autopilot {
             ObstacleDistance3d::ID => {
                 if let Some(m) = frame.decode::<ObstacleDistance3d>() {
                     let c = Vector3::new(m.x, m.y, m.z);
-                    if self.obstacles.report(m.obstacle_id, m.frame, c, now_us).is_err() {
+                    if self
+                        .obstacles
+                        .report(m.obstacle_id, m.frame, c, now_us)
+                        .is_err()
+                    {
                         self.stats.bad_obstacles += 1;
                     }
                 }
@@ -277,8 +310,12 @@ impl Autopilot {
                     }
                 }
             }
+            #[allow(clippy::collapsible_match)]
             ParamRequestList::ID => {
-                if frame.decode::<ParamRequestList>().is_some_and(|m| for_us(m.target_system)) {
+                if frame
+                    .decode::<ParamRequestList>()
+                    .is_some_and(|m| for_us(m.target_system))
+                {
                     for i in 0..params::COUNT {
                         self.param_value(i, out);
                     }
@@ -292,33 +329,48 @@ impl Autopilot {
                 }
             }
             MissionCount::ID => {
-                if let Some(m) = frame.decode::<MissionCount>().filter(|m| for_us(m.target_system)) {
+                if let Some(m) = frame
+                    .decode::<MissionCount>()
+                    .filter(|m| for_us(m.target_system))
+                {
                     if let Some(c) = self.fence.on_count(&m, peer(frame), now_us, out) {
                         self.set_fence(&c, out);
                     }
                 }
             }
             MissionItemInt::ID => {
-                if let Some(m) = frame.decode::<MissionItemInt>().filter(|m| for_us(m.target_system)) {
+                if let Some(m) = frame
+                    .decode::<MissionItemInt>()
+                    .filter(|m| for_us(m.target_system))
+                {
                     if let Some(c) = self.fence.on_item(&m, peer(frame), now_us, out) {
                         self.set_fence(&c, out);
                     }
                 }
             }
             MissionClearAll::ID => {
-                if let Some(m) = frame.decode::<MissionClearAll>().filter(|m| for_us(m.target_system)) {
+                if let Some(m) = frame
+                    .decode::<MissionClearAll>()
+                    .filter(|m| for_us(m.target_system))
+                {
                     if let Some(c) = self.fence.on_clear(m.mission_type, peer(frame), out) {
                         self.set_fence(&c, out);
                     }
                 }
             }
             MissionRequestList::ID => {
-                if let Some(m) = frame.decode::<MissionRequestList>().filter(|m| for_us(m.target_system)) {
+                if let Some(m) = frame
+                    .decode::<MissionRequestList>()
+                    .filter(|m| for_us(m.target_system))
+                {
                     self.fence.on_request_list(m.mission_type, peer(frame), out);
                 }
             }
             MissionRequestInt::ID => {
-                if let Some(m) = frame.decode::<MissionRequestInt>().filter(|m| for_us(m.target_system)) {
+                if let Some(m) = frame
+                    .decode::<MissionRequestInt>()
+                    .filter(|m| for_us(m.target_system))
+                {
                     self.fence.on_request_item(&m, peer(frame), out);
                 }
             }
@@ -338,10 +390,15 @@ impl Autopilot {
     }
 
     fn on_odometry(&mut self, frame: &Frame, now_us: u64) {
-        let Some(m) = frame.decode::<Odometry>() else { return };
+        let Some(m) = frame.decode::<Odometry>() else {
+            return;
+        };
         match body_from_odometry(&m) {
             Some(body) => {
-                self.state = Some(StateSample { body, received_mono_us: now_us });
+                self.state = Some(StateSample {
+                    body,
+                    received_mono_us: now_us,
+                });
                 self.commander.state_lost = false;
             }
             None => self.stats.bad_states += 1,
@@ -359,7 +416,9 @@ impl Autopilot {
     }
 
     fn on_param_set(&mut self, frame: &Frame, out: &mut Outbox) {
-        let Some(m) = frame.decode::<ParamSet>() else { return };
+        let Some(m) = frame.decode::<ParamSet>() else {
+            return;
+        };
         if !for_us(m.target_system) {
             return;
         }
@@ -374,7 +433,14 @@ impl Autopilot {
         if let Err(e) = self.set_param(index, m.param_value) {
             let d = &params::DEFS[index];
             let mut s: heapless::String<50> = heapless::String::new();
-            let _ = write!(s, "PARAM_SET {}: {} [{}, {}]", d.name, e.reason(), d.min, d.max);
+            let _ = write!(
+                s,
+                "PARAM_SET {}: {} [{}, {}]",
+                d.name,
+                e.reason(),
+                d.min,
+                d.max
+            );
             statustext(out, severity::WARNING, &s);
         }
         // Echo the value now held, accepted or not (as PX4 does).
@@ -417,9 +483,9 @@ impl Autopilot {
                             statustext(out, severity::ERROR, "arming refused: no vehicle state");
                             mav_result::DENIED
                         }
-                        Some(s) => match Flight::new(&self.params, &s.body).and_then(|f| {
-                            onboard_reference(&self.params).map(|r| (f, r))
-                        }) {
+                        Some(s) => match Flight::new(&self.params, &s.body)
+                            .and_then(|f| onboard_reference(&self.params).map(|r| (f, r)))
+                        {
                             Ok(_) => {
                                 self.commander.arm();
                                 mav_result::ACCEPTED
@@ -446,7 +512,11 @@ impl Autopilot {
                             mav_result::ACCEPTED
                         }
                         Err(true) => {
-                            statustext(out, severity::WARNING, "offboard refused: no setpoint stream");
+                            statustext(
+                                out,
+                                severity::WARNING,
+                                "offboard refused: no setpoint stream",
+                            );
                             mav_result::TEMPORARILY_REJECTED
                         }
                         Err(false) => mav_result::UNSUPPORTED,
@@ -496,7 +566,16 @@ impl Autopilot {
     /// the monotonic clock), sending the diagnostics and the actuator message. `link_errors`
     /// goes into the diagnostics; `compute_us` is called right before they are encoded, to
     /// stamp how long the tick took.
-    pub fn tick(&mut self, time_us: u64, lockstep: bool, link_errors: u32, compute_us: &dyn Fn() -> f32, out: &mut Outbox) -> TickOutput {
+    #[allow(clippy::too_many_arguments)]
+    pub fn tick(
+        &mut self,
+        time_us: u64,
+        lockstep: bool,
+        link_errors: u32,
+        deadline_misses: u32,
+        compute_us: &dyn Fn() -> f32,
+        out: &mut Outbox,
+    ) -> TickOutput {
         let nominal_dt = 1.0 / self.params.get(Id::COM_RATE_HZ);
         let dt_s = match self.last_tick_us {
             Some(last) if lockstep && time_us > last => (time_us - last) as f32 * 1e-6,
@@ -507,12 +586,17 @@ impl Autopilot {
         let timeout_us = (self.params.get(Id::COM_OBS_TIMEOUT) * 1e6) as u64;
         self.obstacles.expire(time_us, timeout_us);
 
-        let mut output = TickOutput { controls: [0.0; 16], diag: TickDiagnostics::default() };
+        let mut output = TickOutput {
+            controls: [0.0; 16],
+            diag: TickDiagnostics::default(),
+        };
         let mut ran = false;
         if self.commander.armed {
             if let Some(s) = self.state {
                 if self.commander.engage_pending || self.flight.is_none() {
-                    match Flight::new(&self.params, &s.body).and_then(|f| onboard_reference(&self.params).map(|r| (f, r))) {
+                    match Flight::new(&self.params, &s.body)
+                        .and_then(|f| onboard_reference(&self.params).map(|r| (f, r)))
+                    {
                         Ok((f, r)) => {
                             self.flight = Some(f);
                             self.reference = Some(r);
@@ -529,11 +613,12 @@ impl Autopilot {
                 }
                 if let Some(flight) = self.flight.as_mut() {
                     let t_s = (time_us.saturating_sub(self.engaged_at_us)) as f32 * 1e-6;
-                    let r: ReferenceSample<f32> = match (self.commander.mode, &self.reference, &self.hold) {
-                        (Mode::Mission, Some(r), _) => r.sample(t_s),
-                        (_, _, Some(h)) => h.sample(t_s),
-                        _ => ReferenceSample::at_rest(s.body.pos_ned_m, 0.0),
-                    };
+                    let r: ReferenceSample<f32> =
+                        match (self.commander.mode, &self.reference, &self.hold) {
+                            (Mode::Mission, Some(r), _) => r.sample(t_s),
+                            (_, _, Some(h)) => h.sample(t_s),
+                            _ => ReferenceSample::at_rest(s.body.pos_ned_m, 0.0),
+                        };
                     let (table, _) = self.obstacles.table();
                     output = flight.step(&s.body, &r, table, dt_s);
                     ran = true;
@@ -548,6 +633,7 @@ impl Autopilot {
         d.ticks = self.stats.ticks;
         d.mode = self.commander.mode_word();
         d.link_errors = link_errors;
+        d.deadline_misses = deadline_misses;
         d.compute_us = compute_us();
         out.push::<DebugFloatArray>(&d.to_message(time_us));
         out.push(&HilActuatorControls {

@@ -76,7 +76,12 @@ pub struct Commander {
 
 impl Default for Commander {
     fn default() -> Self {
-        Self { armed: false, mode: Mode::Hold, state_lost: false, engage_pending: false }
+        Self {
+            armed: false,
+            mode: Mode::Hold,
+            state_lost: false,
+            engage_pending: false,
+        }
     }
 }
 

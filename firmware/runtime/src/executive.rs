@@ -122,14 +122,28 @@ impl Executive {
             self.heard_sim = true;
             let now = self.now_us();
             let lockstep = self.timing == Timing::Lockstep;
-            let Self { autopilot, parser, out, buf, start, .. } = self;
+            let Self {
+                autopilot,
+                parser,
+                out,
+                buf,
+                start,
+                ..
+            } = self;
             let mut on_frame = |f: &cbfly_link::Frame, errors: u32| {
                 autopilot.handle(f, now, out);
                 if lockstep {
                     if let Some(t) = autopilot.take_tick_due() {
                         let t0 = Instant::now();
                         let _ = start;
-                        autopilot.tick(t, true, errors, &|| t0.elapsed().as_secs_f32() * 1e6, out);
+                        autopilot.tick(
+                            t,
+                            true,
+                            errors,
+                            0,
+                            &|| t0.elapsed().as_secs_f32() * 1e6,
+                            out,
+                        );
                         ticks += 1;
                     }
                 }
@@ -159,7 +173,12 @@ impl Executive {
         if !self.datagram && self.parser.pending() > 0 {
             let since = *self.idle_since_pending.get_or_insert_with(Instant::now);
             if since.elapsed() >= Duration::from_millis(5) {
-                let Self { autopilot, parser, out, .. } = self;
+                let Self {
+                    autopilot,
+                    parser,
+                    out,
+                    ..
+                } = self;
                 parser.flush_stale(|f| autopilot.handle(f, now, out));
                 self.idle_since_pending = None;
             }
@@ -171,8 +190,16 @@ impl Executive {
 
     /// One lockstep cycle: wait up to `max_wait` for the simulator, decode, tick, reply.
     /// Returns the number of ticks run.
-    pub fn lockstep_once(&mut self, link: &mut dyn Transport, max_wait: Duration) -> Result<u32, TransportError> {
-        let wait = if self.parser.pending() > 0 && !self.datagram { max_wait.min(Duration::from_millis(5)) } else { max_wait };
+    pub fn lockstep_once(
+        &mut self,
+        link: &mut dyn Transport,
+        max_wait: Duration,
+    ) -> Result<u32, TransportError> {
+        let wait = if self.parser.pending() > 0 && !self.datagram {
+            max_wait.min(Duration::from_millis(5))
+        } else {
+            max_wait
+        };
         link.wait_readable(wait)?;
         let ticks = self.drain(link)?;
         self.flush(link)?;
@@ -181,7 +208,11 @@ impl Executive {
     }
 
     /// Runs lockstep until `stop` is set.
-    pub fn run_lockstep(&mut self, link: &mut dyn Transport, stop: &AtomicBool) -> Result<(), TransportError> {
+    pub fn run_lockstep(
+        &mut self,
+        link: &mut dyn Transport,
+        stop: &AtomicBool,
+    ) -> Result<(), TransportError> {
         while !stop.load(Ordering::Relaxed) {
             self.lockstep_once(link, Duration::from_millis(50))?;
         }
@@ -189,7 +220,11 @@ impl Executive {
     }
 
     /// Runs in real time until `stop` is set.
-    pub fn run_realtime(&mut self, link: &mut dyn Transport, stop: &AtomicBool) -> Result<(), TransportError> {
+    pub fn run_realtime(
+        &mut self,
+        link: &mut dyn Transport,
+        stop: &AtomicBool,
+    ) -> Result<(), TransportError> {
         let rate = f64::from(self.autopilot.params().get(Id::COM_RATE_HZ));
         let period = Duration::from_secs_f64(1.0 / rate);
         let mut deadline = Instant::now() + period;
@@ -213,7 +248,15 @@ impl Executive {
             self.drain(link)?;
             let now_us = self.now_us();
             let errors = self.parser.stats().errors();
-            self.autopilot.tick(now_us, false, errors, &|| started.elapsed().as_secs_f32() * 1e6, &mut self.out);
+            let misses = self.stats.deadline_misses as u32;
+            self.autopilot.tick(
+                now_us,
+                false,
+                errors,
+                misses,
+                &|| started.elapsed().as_secs_f32() * 1e6,
+                &mut self.out,
+            );
             self.flush(link)?;
             let compute_us = started.elapsed().as_secs_f64() * 1e6;
             self.stats.ticks += 1;
@@ -255,7 +298,9 @@ pub fn request_realtime(priority: i32, cpu: Option<usize>) -> RtReport {
     let mut r = RtReport::default();
     // SAFETY: sched_param is plain data; sched_setscheduler(0, ..) acts on this thread's
     // process and reads only the struct passed.
-    let param = libc::sched_param { sched_priority: priority };
+    let param = libc::sched_param {
+        sched_priority: priority,
+    };
     if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0 {
         r.fifo = true;
     } else {
@@ -284,7 +329,10 @@ pub fn request_realtime(priority: i32, cpu: Option<usize>) -> RtReport {
         if ok {
             r.pinned = Some(c);
         } else {
-            r.messages.push(format!("could not pin to CPU {c} ({})", std::io::Error::last_os_error()));
+            r.messages.push(format!(
+                "could not pin to CPU {c} ({})",
+                std::io::Error::last_os_error()
+            ));
         }
     }
     r

@@ -10,10 +10,14 @@
 //! - point mass: channels 0..2 are the commanded acceleration, NED \[m/s²\];
 //! - unicycle: channel 0 is the forward speed \[m/s\], channel 1 the turn rate \[rad/s\].
 
-use cbfly_core::barrier::{validate_theorem1, BarrierFilter, BarrierGains, FilterDiagnostics, Obstacle};
+use cbfly_core::barrier::{
+    validate_theorem1, BarrierFilter, BarrierGains, FilterDiagnostics, Obstacle,
+};
 use cbfly_core::control::attitude::AttitudeGains;
 use cbfly_core::control::dfl::{DflController, DflFlags, DflLimits, ThrustCompensator};
-use cbfly_core::control::hierarchical::{HierarchicalConfig, HierarchicalController, HierarchicalFlags};
+use cbfly_core::control::hierarchical::{
+    HierarchicalConfig, HierarchicalController, HierarchicalFlags,
+};
 use cbfly_core::control::mixer::Mixer;
 use cbfly_core::control::point_mass::PointMassController;
 use cbfly_core::control::unicycle::{
@@ -45,10 +49,18 @@ pub struct ConfigError {
 
 impl ConfigError {
     fn param(param: &'static str, error: ParamError) -> Self {
-        Self { param, error: Some(error), reason: "" }
+        Self {
+            param,
+            error: Some(error),
+            reason: "",
+        }
     }
     fn reason(param: &'static str, reason: &'static str) -> Self {
-        Self { param, error: None, reason }
+        Self {
+            param,
+            error: None,
+            reason,
+        }
     }
 }
 
@@ -107,7 +119,9 @@ impl Reference<f32> for OnboardReference {
 /// The on-board reference from `REF_*`.
 pub fn onboard_reference(p: &Params) -> Result<OnboardReference, ConfigError> {
     let yaw = if p.get(Id::REF_YAW_MODE) as i32 == 1 {
-        YawMode::Tangent { offset_rad: p.get(Id::REF_YAW) }
+        YawMode::Tangent {
+            offset_rad: p.get(Id::REF_YAW),
+        }
     } else {
         YawMode::Fixed(p.get(Id::REF_YAW))
     };
@@ -157,9 +171,15 @@ pub type BodyState = RigidBodyState<f32>;
 #[allow(clippy::large_enum_variant)]
 enum Law {
     PointMass(PointMassController<f32>),
-    Unicycle { controller: UnicycleController<f32>, compensator: SpeedCompensator<f32> },
+    Unicycle {
+        controller: UnicycleController<f32>,
+        compensator: SpeedCompensator<f32>,
+    },
     Hierarchical(HierarchicalController<f32>),
-    Dfl { controller: DflController<f32>, compensator: ThrustCompensator<f32> },
+    Dfl {
+        controller: DflController<f32>,
+        compensator: ThrustCompensator<f32>,
+    },
 }
 
 /// One tick's result.
@@ -189,7 +209,14 @@ fn limit_or_inf(v: f32) -> f32 {
 fn second_order(p: &Params) -> Result<(ChainTracking<f32, 2>, BarrierFilter<f32, 2>), ConfigError> {
     let (kp, kd, mu) = (p.get(Id::TRK_KP), p.get(Id::TRK_KD), p.get(Id::CBF_MU));
     let tracking = ChainTracking::second_order(kp, kd).map_err(|e| {
-        ConfigError::param(if e.field() == "kd" { "TRK_KD" } else { "TRK_KP" }, e)
+        ConfigError::param(
+            if e.field() == "kd" {
+                "TRK_KD"
+            } else {
+                "TRK_KP"
+            },
+            e,
+        )
     })?;
     let gains = BarrierGains::order2(mu).map_err(|e| ConfigError::param("CBF_MU", e))?;
     validate_theorem1(mu, kp, kd).map_err(|e| ConfigError::param("CBF_MU", e))?;
@@ -202,23 +229,28 @@ fn quad_params(p: &Params) -> Result<(QuadParams<f32>, Mixer<f32>), ConfigError>
     let (jxx, jyy, jzz) = (p.get(Id::VEH_JXX), p.get(Id::VEH_JYY), p.get(Id::VEH_JZZ));
     let (jxy, jxz, jyz) = (p.get(Id::VEH_JXY), p.get(Id::VEH_JXZ), p.get(Id::VEH_JYZ));
     let inertia = Matrix3::new(jxx, jxy, jxz, jxy, jyy, jyz, jxz, jyz, jzz);
-    let quad = QuadParams::new(p.get(Id::VEH_MASS), inertia, p.get(Id::VEH_GRAVITY)).map_err(|e| {
-        let param = match e.field() {
-            "mass_kg" => "VEH_MASS",
-            "gravity_m_s2" => "VEH_GRAVITY",
-            _ => "VEH_JXX",
-        };
-        ConfigError::param(param, e)
-    })?;
-    let mixer = Mixer::quad_x(p.get(Id::VEH_ARM), p.get(Id::VEH_ROTOR_MAX), p.get(Id::VEH_YAW_RATIO))
-        .map_err(|e| {
+    let quad =
+        QuadParams::new(p.get(Id::VEH_MASS), inertia, p.get(Id::VEH_GRAVITY)).map_err(|e| {
             let param = match e.field() {
-                "arm_length_m" => "VEH_ARM",
-                "yaw_moment_ratio_m" => "VEH_YAW_RATIO",
-                _ => "VEH_ROTOR_MAX",
+                "mass_kg" => "VEH_MASS",
+                "gravity_m_s2" => "VEH_GRAVITY",
+                _ => "VEH_JXX",
             };
             ConfigError::param(param, e)
         })?;
+    let mixer = Mixer::quad_x(
+        p.get(Id::VEH_ARM),
+        p.get(Id::VEH_ROTOR_MAX),
+        p.get(Id::VEH_YAW_RATIO),
+    )
+    .map_err(|e| {
+        let param = match e.field() {
+            "arm_length_m" => "VEH_ARM",
+            "yaw_moment_ratio_m" => "VEH_YAW_RATIO",
+            _ => "VEH_ROTOR_MAX",
+        };
+        ConfigError::param(param, e)
+    })?;
     Ok((quad, mixer))
 }
 
@@ -256,7 +288,10 @@ impl Flight {
         let (law, mixer) = match airframe {
             Airframe::PointMass => {
                 let (tracking, filter) = second_order(p)?;
-                (Law::PointMass(PointMassController::new(tracking, filter, max_nominal)), None)
+                (
+                    Law::PointMass(PointMassController::new(tracking, filter, max_nominal)),
+                    None,
+                )
             }
             Airframe::Unicycle => {
                 let (tracking, filter) = second_order(p)?;
@@ -284,7 +319,10 @@ impl Flight {
                 let v = state.vel_ned_m_s;
                 let speed0 = v.x * libm::cosf(psi) + v.y * libm::sinf(psi);
                 (
-                    Law::Unicycle { controller, compensator: SpeedCompensator::new(speed0) },
+                    Law::Unicycle {
+                        controller,
+                        compensator: SpeedCompensator::new(speed0),
+                    },
                     None,
                 )
             }
@@ -295,13 +333,27 @@ impl Flight {
                     AttitudeGains::from_bandwidth(quad.inertia_frd_kg_m2(), wn, p.get(Id::ATT_ZETA))
                 } else {
                     AttitudeGains::new(
-                        Vector3::new(p.get(Id::ATT_KR_X), p.get(Id::ATT_KR_Y), p.get(Id::ATT_KR_Z)),
-                        Vector3::new(p.get(Id::ATT_KW_X), p.get(Id::ATT_KW_Y), p.get(Id::ATT_KW_Z)),
+                        Vector3::new(
+                            p.get(Id::ATT_KR_X),
+                            p.get(Id::ATT_KR_Y),
+                            p.get(Id::ATT_KR_Z),
+                        ),
+                        Vector3::new(
+                            p.get(Id::ATT_KW_X),
+                            p.get(Id::ATT_KW_Y),
+                            p.get(Id::ATT_KW_Z),
+                        ),
                     )
                 };
                 let rate = p.get(Id::ATT_RATE_MAX);
                 let attitude = gains
-                    .and_then(|g| if rate > 0.0 { g.with_max_rate(rate.to_radians()) } else { Ok(g) })
+                    .and_then(|g| {
+                        if rate > 0.0 {
+                            g.with_max_rate(rate.to_radians())
+                        } else {
+                            Ok(g)
+                        }
+                    })
                     .map_err(|e| {
                         let param = match e.field() {
                             "natural_freq_rad_s" => "ATT_WN",
@@ -342,9 +394,10 @@ impl Flight {
                     .map_err(|e| ConfigError::param("TRK_POLE1", e))?;
                 let yaw = YawTracking::from_double_pole(p.get(Id::TRK_YAW_LAM))
                     .map_err(|e| ConfigError::param("TRK_YAW_LAM", e))?;
-                let gains = BarrierGains::remark4(p.get(Id::CBF_MU), p.get(Id::CBF_Q)).map_err(|e| {
-                    ConfigError::param(if e.field() == "q" { "CBF_Q" } else { "CBF_MU" }, e)
-                })?;
+                let gains =
+                    BarrierGains::remark4(p.get(Id::CBF_MU), p.get(Id::CBF_Q)).map_err(|e| {
+                        ConfigError::param(if e.field() == "q" { "CBF_Q" } else { "CBF_MU" }, e)
+                    })?;
                 let filter = BarrierFilter::new(gains, p.get(Id::CBF_BAND))
                     .map_err(|e| ConfigError::param("CBF_BAND", e))?;
                 let mut limits = DflLimits::for_vehicle(&quad);
@@ -355,10 +408,20 @@ impl Flight {
                 let controller = DflController::new(quad, tracking, yaw, filter, limits)
                     .map_err(|e| ConfigError::param(guard_param(e.field()), e))?;
                 let compensator = controller.engage(state);
-                (Law::Dfl { controller, compensator }, Some(mixer))
+                (
+                    Law::Dfl {
+                        controller,
+                        compensator,
+                    },
+                    Some(mixer),
+                )
             }
         };
-        Ok(Self { airframe, law, mixer })
+        Ok(Self {
+            airframe,
+            law,
+            mixer,
+        })
     }
 
     /// The airframe.
@@ -393,9 +456,15 @@ impl Flight {
                 controls[..3].copy_from_slice(out.accel_ned_m_s2.as_slice());
                 out.filter
             }
-            Law::Unicycle { controller, compensator } => {
+            Law::Unicycle {
+                controller,
+                compensator,
+            } => {
                 let rot = state.rotation().into_inner();
-                let pose = UnicyclePose { pos_ned_m: state.pos_ned_m, heading_rad: heading_rad(&rot) };
+                let pose = UnicyclePose {
+                    pos_ned_m: state.pos_ned_m,
+                    heading_rad: heading_rad(&rot),
+                };
                 let out = controller.step(compensator, &pose, r, obstacles, dt_s);
                 d.command_ned = out.accel_ned_m_s2.into();
                 d.controller_flags = u32::from(out.flags.bits());
@@ -420,7 +489,10 @@ impl Flight {
                 }
                 out.filter
             }
-            Law::Dfl { controller, compensator } => {
+            Law::Dfl {
+                controller,
+                compensator,
+            } => {
                 let out = controller.step(compensator, state, r, obstacles, dt_s);
                 d.command_ned = out.snap_ned_m_s4.into();
                 d.nominal_ned = out.nominal_snap_ned_m_s4.into();

@@ -5,6 +5,8 @@
 #![cfg_attr(not(feature = "std"), no_std)]
 
 pub mod autopilot;
+#[cfg(feature = "std")]
+pub mod cli;
 pub mod commander;
 #[cfg(feature = "std")]
 pub mod executive;

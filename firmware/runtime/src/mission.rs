@@ -86,7 +86,11 @@ const MAX_RETRIES: u8 = 5;
 impl FenceServer {
     /// A server projecting lat/lon about `frame`'s home.
     pub fn new(frame: LocalFrame) -> Self {
-        Self { frame, items: Vec::new(), upload: None }
+        Self {
+            frame,
+            items: Vec::new(),
+            upload: None,
+        }
     }
 
     /// The stored fence items.
@@ -100,7 +104,6 @@ impl FenceServer {
             target_component: peer.component_id,
             type_: result,
             mission_type,
-            ..Default::default()
         });
     }
 
@@ -114,7 +117,13 @@ impl FenceServer {
     }
 
     /// MISSION_COUNT: starts an upload. Returns circles when the upload is empty (a clear).
-    pub fn on_count(&mut self, m: &MissionCount, peer: Peer, now_us: u64, out: &mut Outbox) -> Option<Circles> {
+    pub fn on_count(
+        &mut self,
+        m: &MissionCount,
+        peer: Peer,
+        now_us: u64,
+        out: &mut Outbox,
+    ) -> Option<Circles> {
         if m.mission_type != MISSION_TYPE_FENCE {
             Self::ack(out, peer, m.mission_type, result::UNSUPPORTED);
             return None;
@@ -129,14 +138,27 @@ impl FenceServer {
             Self::ack(out, peer, MISSION_TYPE_FENCE, result::ACCEPTED);
             return Some(Circles::new());
         }
-        self.upload = Some(Upload { peer, count: m.count, next: 0, items: Vec::new(), last_request_us: now_us, retries: 0 });
+        self.upload = Some(Upload {
+            peer,
+            count: m.count,
+            next: 0,
+            items: Vec::new(),
+            last_request_us: now_us,
+            retries: 0,
+        });
         Self::request(out, peer, 0);
         None
     }
 
     /// MISSION_ITEM_INT: the next item of an upload. Returns the circles when the upload
     /// completes.
-    pub fn on_item(&mut self, m: &MissionItemInt, peer: Peer, now_us: u64, out: &mut Outbox) -> Option<Circles> {
+    pub fn on_item(
+        &mut self,
+        m: &MissionItemInt,
+        peer: Peer,
+        now_us: u64,
+        out: &mut Outbox,
+    ) -> Option<Circles> {
         if m.mission_type != MISSION_TYPE_FENCE {
             return None;
         }
@@ -194,8 +216,16 @@ impl FenceServer {
     /// The stored exclusion circles in local NED.
     pub fn circles(&self) -> Circles {
         let mut out = Circles::new();
-        for m in self.items.iter().filter(|m| m.command == CMD_FENCE_CIRCLE_EXCLUSION) {
-            let ned = self.frame.to_ned(&GeoPoint { lat_deg: e7_to_deg(m.x), lon_deg: e7_to_deg(m.y), alt_m: 0.0 });
+        for m in self
+            .items
+            .iter()
+            .filter(|m| m.command == CMD_FENCE_CIRCLE_EXCLUSION)
+        {
+            let ned = self.frame.to_ned(&GeoPoint {
+                lat_deg: e7_to_deg(m.x),
+                lon_deg: e7_to_deg(m.y),
+                alt_m: 0.0,
+            });
             let _ = out.push((Vector3::new(ned[0] as f32, ned[1] as f32, 0.0), m.param1));
         }
         out
@@ -214,13 +244,16 @@ impl FenceServer {
 
     /// MISSION_REQUEST_LIST: the count of a download.
     pub fn on_request_list(&self, mission_type: u8, peer: Peer, out: &mut Outbox) {
-        let count = if mission_type == MISSION_TYPE_FENCE { self.items.len() as u16 } else { 0 };
+        let count = if mission_type == MISSION_TYPE_FENCE {
+            self.items.len() as u16
+        } else {
+            0
+        };
         out.push(&MissionCount {
             count,
             target_system: peer.system_id,
             target_component: peer.component_id,
             mission_type,
-            ..Default::default()
         });
     }
 
@@ -240,7 +273,9 @@ impl FenceServer {
 
     /// Re-requests a stalled upload item, or gives the upload up.
     pub fn poll(&mut self, now_us: u64, out: &mut Outbox) {
-        let Some(up) = self.upload.as_mut() else { return };
+        let Some(up) = self.upload.as_mut() else {
+            return;
+        };
         if now_us.saturating_sub(up.last_request_us) < RETRY_US {
             return;
         }

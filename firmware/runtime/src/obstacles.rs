@@ -114,7 +114,11 @@ impl Obstacles {
         if self.fence.len() + self.sensed.len() >= MAX_OBSTACLES {
             return Err(ObstacleError::Full);
         }
-        let _ = self.sensed.push(Sensed { id, center_ned_m, last_seen_us: now_us });
+        let _ = self.sensed.push(Sensed {
+            id,
+            center_ned_m,
+            last_seen_us: now_us,
+        });
         self.dirty = true;
         Ok(())
     }
@@ -125,7 +129,8 @@ impl Obstacles {
             return;
         }
         let before = self.sensed.len();
-        self.sensed.retain(|s| now_us.saturating_sub(s.last_seen_us) <= timeout_us);
+        self.sensed
+            .retain(|s| now_us.saturating_sub(s.last_seen_us) <= timeout_us);
         if self.sensed.len() != before {
             self.dirty = true;
         }
@@ -173,18 +178,26 @@ mod tests {
     use super::*;
 
     fn clearance() -> Clearance {
-        Clearance { delta_m2: 0.9, delta1_m2: 1.8, fence_margin_m: 0.5, fence_margin1_m: 1.0 }
+        Clearance {
+            delta_m2: 0.9,
+            delta1_m2: 1.8,
+            fence_margin_m: 0.5,
+            fence_margin1_m: 1.0,
+        }
     }
 
     #[test]
     fn fence_first_then_sensed_in_discovery_order() {
         let mut o = Obstacles::default();
         o.set_clearance(clearance());
-        o.report(7, FRAME_LOCAL_NED, Vector3::new(1.0, 0.0, 0.0), 0).unwrap();
-        o.report(3, FRAME_LOCAL_NED, Vector3::new(2.0, 0.0, 0.0), 0).unwrap();
+        o.report(7, FRAME_LOCAL_NED, Vector3::new(1.0, 0.0, 0.0), 0)
+            .unwrap();
+        o.report(3, FRAME_LOCAL_NED, Vector3::new(2.0, 0.0, 0.0), 0)
+            .unwrap();
         o.set_fence(&[(Vector3::new(5.0, 5.0, 0.0), 1.0)]).unwrap();
         // Re-reporting id 7 moves it, adds nothing.
-        o.report(7, FRAME_LOCAL_NED, Vector3::new(1.5, 0.0, 0.0), 1).unwrap();
+        o.report(7, FRAME_LOCAL_NED, Vector3::new(1.5, 0.0, 0.0), 1)
+            .unwrap();
         let (t, rejected) = o.table();
         assert_eq!(rejected, 0);
         assert_eq!(t.len(), 3);
@@ -198,15 +211,27 @@ mod tests {
     fn bad_reports_change_nothing() {
         let mut o = Obstacles::default();
         o.set_clearance(clearance());
-        assert_eq!(o.report(1, 12, Vector3::zeros(), 0), Err(ObstacleError::Frame));
+        assert_eq!(
+            o.report(1, 12, Vector3::zeros(), 0),
+            Err(ObstacleError::Frame)
+        );
         assert_eq!(
             o.report(1, FRAME_LOCAL_NED, Vector3::new(f32::NAN, 0.0, 0.0), 0),
             Err(ObstacleError::Invalid)
         );
         for k in 0..MAX_OBSTACLES as u16 {
-            o.report(k, FRAME_LOCAL_NED, Vector3::new(k as f32 * 10.0, 0.0, 0.0), 0).unwrap();
+            o.report(
+                k,
+                FRAME_LOCAL_NED,
+                Vector3::new(k as f32 * 10.0, 0.0, 0.0),
+                0,
+            )
+            .unwrap();
         }
-        assert_eq!(o.report(999, FRAME_LOCAL_NED, Vector3::zeros(), 0), Err(ObstacleError::Full));
+        assert_eq!(
+            o.report(999, FRAME_LOCAL_NED, Vector3::zeros(), 0),
+            Err(ObstacleError::Full)
+        );
         assert_eq!(o.table().0.len(), MAX_OBSTACLES);
     }
 
@@ -215,7 +240,8 @@ mod tests {
         let mut o = Obstacles::default();
         o.set_clearance(clearance());
         o.report(1, FRAME_LOCAL_NED, Vector3::zeros(), 0).unwrap();
-        o.report(2, FRAME_LOCAL_NED, Vector3::new(9.0, 0.0, 0.0), 900_000).unwrap();
+        o.report(2, FRAME_LOCAL_NED, Vector3::new(9.0, 0.0, 0.0), 900_000)
+            .unwrap();
         o.expire(1_000_000, 0);
         assert_eq!(o.table().0.len(), 2);
         o.expire(1_000_000, 500_000);

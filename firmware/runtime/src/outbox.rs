@@ -26,7 +26,11 @@ impl Outbox {
     /// Encodes `msg` and queues it; drops it (counted) when the buffer is full.
     pub fn push<M: Message>(&mut self, msg: &M) {
         let mut frame = [0u8; MAX_FRAME_LEN];
-        let header = Header { system_id: SYSTEM_ID, component_id: COMPONENT_ID, sequence: self.sequence };
+        let header = Header {
+            system_id: SYSTEM_ID,
+            component_id: COMPONENT_ID,
+            sequence: self.sequence,
+        };
         let n = encode(header, msg, &mut frame);
         if self.buf.extend_from_slice(&frame[..n]).is_ok() {
             self.sequence = self.sequence.wrapping_add(1);

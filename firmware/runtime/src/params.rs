@@ -23,11 +23,23 @@ pub struct ParamDef {
 }
 
 const fn p(name: &'static str, default: f32, min: f32, max: f32) -> ParamDef {
-    ParamDef { name, default, min, max, integer: false }
+    ParamDef {
+        name,
+        default,
+        min,
+        max,
+        integer: false,
+    }
 }
 
 const fn i(name: &'static str, default: f32, min: f32, max: f32) -> ParamDef {
-    ParamDef { name, default, min, max, integer: true }
+    ParamDef {
+        name,
+        default,
+        min,
+        max,
+        integer: true,
+    }
 }
 
 const INF: f32 = f32::INFINITY;

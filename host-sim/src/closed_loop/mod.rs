@@ -1,4 +1,4 @@
-//! In-process closed loops (`--transport inproc`): the firmware's core controller and the
+//! The reference closed loops (`--transport reference`): the core's controllers (in f64) and the
 //! simulator's plant stepped in one thread at the control rate, no MAVLink in between.
 //!
 //! Each airframe module builds its controller and plant from a [`Scenario`] (the same code
@@ -120,7 +120,7 @@ impl Record {
 
 /// (index, distance to centre, distance to surface, δ − δ₁ of the barrier-minimising
 /// obstacle — an offset to turn h − δ into h − δ₁; 0 when there are none) for `pos_ned_m`.
-fn nearest_obstacle(
+pub fn nearest_obstacle(
     obstacles: &[ScenarioObstacle],
     pos_ned_m: &Vector3<f64>,
 ) -> (i32, f64, f64, f64) {

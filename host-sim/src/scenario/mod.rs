@@ -208,6 +208,11 @@ pub struct Scenario {
 }
 
 impl Scenario {
+    /// The obstacle sensor's range \[m\] (∞ when unlimited).
+    pub fn sensor_range_m(&self) -> f64 {
+        self.file.sensor.range_m.unwrap_or(f64::INFINITY)
+    }
+
     /// Reads and validates a scenario file.
     pub fn load(path: &Path) -> Result<Self, ScenarioError> {
         let file = path.display().to_string();
@@ -278,6 +283,9 @@ impl Scenario {
         })?;
         let run = &file.run;
         positive_finite("run.duration_s", run.duration_s)?;
+        if let Some(r) = file.sensor.range_m {
+            positive_finite("sensor.range_m", r)?;
+        }
         positive_finite("run.control_rate_hz", run.control_rate_hz)?;
         positive_finite("run.csv_rate_hz", run.csv_rate_hz)?;
         if run.physics_substeps == 0 || run.physics_substeps > 1000 {

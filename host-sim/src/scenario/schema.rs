@@ -39,6 +39,19 @@ pub struct ScenarioFile {
     /// How the run is judged.
     #[serde(default)]
     pub evaluation: EvaluationSection,
+    /// The simulated obstacle sensor (SITL transports).
+    #[serde(default)]
+    pub sensor: SensorSection,
+}
+
+/// `[sensor]`: the simulator's obstacle sensor, which reports every sphere whose centre is
+/// within range as OBSTACLE_DISTANCE_3D each control period (the SITL transports; the
+/// reference loop knows every obstacle from the start).
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorSection {
+    /// Range \[m\] (omit: unlimited, so the firmware knows every sphere from t = 0).
+    pub range_m: Option<f64>,
 }
 
 /// `[run]`.

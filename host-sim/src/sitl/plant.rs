@@ -1,0 +1,199 @@
+//! The simulated vehicle on the simulator side of the SITL link: the same plants as the
+//! reference loops ([`crate::closed_loop`]), started in the same state, driven by the
+//! firmware's HIL_ACTUATOR_CONTROLS (channel meaning per airframe as in
+//! `cbfly_runtime::flight`), and read out as the [`TrueState`] the sensor messages are built
+//! from.
+
+use nalgebra::{UnitQuaternion, Vector3};
+
+use super::sensors::{TrueState, STANDARD_GRAVITY_M_S2};
+use crate::closed_loop::quadrotor::plant_params;
+use crate::closed_loop::Record;
+use crate::plant::double_integrator::{DoubleIntegrator, PointMassState};
+use crate::plant::quadrotor::{Quadrotor, QuadrotorState};
+use crate::plant::unicycle::{Unicycle, UnicycleInput, UnicycleParams, UnicycleState};
+use crate::scenario::{Airframe, FieldError, Scenario};
+
+/// One airframe's plant and state.
+#[allow(clippy::large_enum_variant)] // one per run
+pub enum SitlPlant {
+    /// Example 1.
+    PointMass(PointMassState),
+    /// Example 2 (the speed is the last commanded one).
+    Unicycle {
+        /// The plant.
+        plant: Unicycle,
+        /// Its state.
+        state: UnicycleState,
+        /// The last commanded speed \[m/s\].
+        speed_m_s: f64,
+        /// The last commanded turn rate \[rad/s\].
+        turn_rate_rad_s: f64,
+    },
+    /// Examples 3 and 4.
+    Quadrotor {
+        /// The plant.
+        plant: Quadrotor,
+        /// Its state.
+        state: QuadrotorState,
+        /// RK4 steps per control period.
+        substeps: usize,
+        /// The last motor commands.
+        motors: [f64; 4],
+    },
+}
+
+impl SitlPlant {
+    /// The plant in the scenario's initial state.
+    pub fn new(s: &Scenario) -> Result<Self, FieldError> {
+        let init = &s.file.initial;
+        Ok(match s.airframe {
+            Airframe::PointMass => Self::PointMass(PointMassState {
+                pos_ned_m: Vector3::from(init.pos_ned_m),
+                vel_ned_m_s: Vector3::from(init.vel_ned_m_s),
+            }),
+            Airframe::Unicycle => {
+                let u = s
+                    .file
+                    .unicycle
+                    .as_ref()
+                    .ok_or_else(|| FieldError::missing("unicycle", "for airframe unicycle"))?;
+                let plant = Unicycle::new(UnicycleParams {
+                    max_speed_m_s: Some(u.max_speed_m_s),
+                    max_turn_rate_rad_s: Some(u.max_turn_rate_rad_s),
+                })
+                .map_err(|e| FieldError::new(format!("unicycle.{}", e.field), e.reason))?;
+                let h = init.yaw_rad;
+                let v0 = Vector3::from(init.vel_ned_m_s);
+                Self::Unicycle {
+                    plant,
+                    state: UnicycleState::new(init.pos_ned_m[0], init.pos_ned_m[1], h),
+                    speed_m_s: v0.x * h.cos() + v0.y * h.sin(),
+                    turn_rate_rad_s: 0.0,
+                }
+            }
+            Airframe::QuadrotorHierarchical | Airframe::QuadrotorDfl => {
+                let v = s
+                    .file
+                    .vehicle
+                    .as_ref()
+                    .ok_or_else(|| FieldError::missing("vehicle", "for a quadrotor"))?;
+                let plant = Quadrotor::new(plant_params(v))
+                    .map_err(|e| FieldError::new(format!("vehicle.{}", e.field), e.reason))?;
+                let mut state = plant.hover_state(Vector3::from(init.pos_ned_m), init.yaw_rad);
+                state.vel_ned_m_s = Vector3::from(init.vel_ned_m_s);
+                Self::Quadrotor {
+                    plant,
+                    state,
+                    substeps: s.file.run.physics_substeps as usize,
+                    motors: [0.0; 4],
+                }
+            }
+        })
+    }
+
+    /// The true state at `time_usec`.
+    pub fn true_state(&self, time_usec: u64) -> TrueState {
+        let level = [1.0, 0.0, 0.0, 0.0];
+        match self {
+            Self::PointMass(s) => TrueState {
+                time_usec,
+                pos_ned_m: s.pos_ned_m.into(),
+                vel_ned_m_s: s.vel_ned_m_s.into(),
+                world_from_body: level,
+                rate_frd_rad_s: [0.0; 3],
+                specific_force_frd_m_s2: [0.0, 0.0, -STANDARD_GRAVITY_M_S2],
+            },
+            Self::Unicycle {
+                state,
+                speed_m_s,
+                turn_rate_rad_s,
+                ..
+            } => {
+                let q = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), state.heading_rad);
+                let (s, c) = state.heading_rad.sin_cos();
+                TrueState {
+                    time_usec,
+                    pos_ned_m: state.pos_ned_m().into(),
+                    vel_ned_m_s: [speed_m_s * c, speed_m_s * s, 0.0],
+                    world_from_body: [q.w, q.i, q.j, q.k],
+                    rate_frd_rad_s: [0.0, 0.0, *turn_rate_rad_s],
+                    specific_force_frd_m_s2: [0.0, 0.0, -STANDARD_GRAVITY_M_S2],
+                }
+            }
+            Self::Quadrotor { plant, state, .. } => {
+                let q = state.world_from_body;
+                TrueState {
+                    time_usec,
+                    pos_ned_m: state.pos_ned_m.into(),
+                    vel_ned_m_s: state.vel_ned_m_s.into(),
+                    world_from_body: [q.w, q.i, q.j, q.k],
+                    rate_frd_rad_s: state.rate_frd_rad_s.into(),
+                    specific_force_frd_m_s2: plant.specific_force_frd_m_s2(state).into(),
+                }
+            }
+        }
+    }
+
+    /// Applies actuator channels for one control period `dt_s`.
+    pub fn step(&mut self, controls: &[f32; 16], dt_s: f64) {
+        match self {
+            Self::PointMass(s) => {
+                let a = Vector3::new(
+                    f64::from(controls[0]),
+                    f64::from(controls[1]),
+                    f64::from(controls[2]),
+                );
+                *s = DoubleIntegrator.step(s, &a, dt_s);
+            }
+            Self::Unicycle {
+                plant,
+                state,
+                speed_m_s,
+                turn_rate_rad_s,
+            } => {
+                let input = UnicycleInput {
+                    speed_m_s: f64::from(controls[0]),
+                    turn_rate_rad_s: f64::from(controls[1]),
+                };
+                *speed_m_s = input.speed_m_s;
+                *turn_rate_rad_s = input.turn_rate_rad_s;
+                *state = plant.step(state, &input, dt_s);
+            }
+            Self::Quadrotor {
+                plant,
+                state,
+                substeps,
+                motors,
+            } => {
+                *motors = core::array::from_fn(|i| f64::from(controls[i]));
+                *state = plant.step_n(state, motors, dt_s, *substeps);
+            }
+        }
+    }
+
+    /// The record fields the plant knows (the firmware's go in by the bridge).
+    pub fn record(&self, t_s: f64) -> Record {
+        let st = self.true_state(0);
+        let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+            st.world_from_body[0],
+            st.world_from_body[1],
+            st.world_from_body[2],
+            st.world_from_body[3],
+        ));
+        let rot = q.to_rotation_matrix().into_inner();
+        let v = Vector3::from(st.vel_ned_m_s);
+        let mut r = Record {
+            t_s,
+            pos_ned_m: st.pos_ned_m,
+            vel_ned_m_s: st.vel_ned_m_s,
+            yaw_rad: cbfly_core::vehicle::heading_rad(&rot),
+            speed_m_s: v.norm(),
+            ..Record::default()
+        };
+        if let Self::Quadrotor { .. } = self {
+            r.tilt_deg = rot[(2, 2)].clamp(-1.0, 1.0).acos().to_degrees();
+        }
+        r
+    }
+}
