@@ -6,8 +6,8 @@
 //! buffered writer and allocates nothing per record; [`TlogReader`] walks a log back, finding
 //! each frame's length from its header (v2 `0xFD`: 10 + len + 2, + 13 if `incompat_flags` bit 0
 //! says signed; v1 `0xFE`: 6 + len + 2), without checking CRCs (that is the parser's job).
-//! Decisions: the caller supplies the timestamp (a lockstep run writes simulation time offset
-//! by its wall-clock start, so a log is reproducible; [`unix_time_us`] gives "now"); a log
+//! Decisions: the caller supplies the timestamp (the SITL bridge writes the wall-clock time
+//! at which each frame was sent or received, from [`unix_time_us`]); a log
 //! that ends inside a record is an `UnexpectedEof` error, a record that does not start with a
 //! MAVLink start byte is `InvalidData` — the reader stops at the first error rather than guess
 //! (pymavlink's robust mode resynchronises, which can invent messages from noise).

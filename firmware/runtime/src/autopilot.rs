@@ -167,6 +167,12 @@ pub fn body_from_odometry(o: &Odometry) -> Option<BodyState> {
     })
 }
 
+/// The flight controller and the on-board reference from the parameters, engaged at `body`:
+/// the pre-arm check (built and dropped) and the engage at the first armed tick.
+fn build_flight(p: &Params, body: &BodyState) -> Result<(Flight, OnboardReference), ConfigError> {
+    Ok((Flight::new(p, body)?, onboard_reference(p)?))
+}
+
 impl Autopilot {
     /// At boot: default parameters, disarmed, Hold, home at PX4 SITL's.
     pub fn new() -> Self {
@@ -284,11 +290,13 @@ impl Autopilot {
                 }
             }
             ObstacleDistance3d::ID => {
+                // Stamped on the tick clock (simulator time in lockstep), the clock the
+                // tick expires reports against.
                 if let Some(m) = frame.decode::<ObstacleDistance3d>() {
                     let c = Vector3::new(m.x, m.y, m.z);
                     if self
                         .obstacles
-                        .report(m.obstacle_id, m.frame, c, now_us)
+                        .report(m.obstacle_id, m.frame, c, self.last_tick_us.unwrap_or(0))
                         .is_err()
                     {
                         self.stats.bad_obstacles += 1;
@@ -483,9 +491,7 @@ impl Autopilot {
                             statustext(out, severity::ERROR, "arming refused: no vehicle state");
                             mav_result::DENIED
                         }
-                        Some(s) => match Flight::new(&self.params, &s.body)
-                            .and_then(|f| onboard_reference(&self.params).map(|r| (f, r)))
-                        {
+                        Some(s) => match build_flight(&self.params, &s.body) {
                             Ok(_) => {
                                 self.commander.arm();
                                 mav_result::ACCEPTED
@@ -594,9 +600,7 @@ impl Autopilot {
         if self.commander.armed {
             if let Some(s) = self.state {
                 if self.commander.engage_pending || self.flight.is_none() {
-                    match Flight::new(&self.params, &s.body)
-                        .and_then(|f| onboard_reference(&self.params).map(|r| (f, r)))
-                    {
+                    match build_flight(&self.params, &s.body) {
                         Ok((f, r)) => {
                             self.flight = Some(f);
                             self.reference = Some(r);

@@ -102,12 +102,12 @@ impl Executive {
     }
 
     fn flush(&mut self, link: &mut dyn Transport) -> Result<(), TransportError> {
-        if !self.out.is_empty() {
-            let r = link.send(self.out.bytes());
-            self.out.clear();
-            r?;
+        let mut r = Ok(());
+        for chunk in self.out.chunks(MAX_CHUNK) {
+            r = r.and(link.send(chunk));
         }
-        Ok(())
+        self.out.clear();
+        r
     }
 
     /// Decodes what has arrived; in lockstep runs a tick for every HIL_SENSOR. Returns the
@@ -127,7 +127,6 @@ impl Executive {
                 parser,
                 out,
                 buf,
-                start,
                 ..
             } = self;
             let mut on_frame = |f: &cbfly_link::Frame, errors: u32| {
@@ -135,7 +134,6 @@ impl Executive {
                 if lockstep {
                     if let Some(t) = autopilot.take_tick_due() {
                         let t0 = Instant::now();
-                        let _ = start;
                         autopilot.tick(
                             t,
                             true,

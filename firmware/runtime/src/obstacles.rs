@@ -6,7 +6,8 @@
 //! - OBSTACLE_DISTANCE_3D reports (ardupilotmega dialect, frame MAV_FRAME_LOCAL_NED) become
 //!   spheres with δ = `CBF_DELTA`, δ₁ = `CBF_DELTA1`, one per `obstacle_id`: a report with a
 //!   known id moves that obstacle, a new id adds one. With `COM_OBS_TIMEOUT` > 0 a sphere not
-//!   reported for that long is forgotten; 0 keeps what was discovered.
+//!   reported for that long (on the tick clock: simulator time in lockstep) is forgotten; 0
+//!   keeps what was discovered.
 //!
 //! The table the filter reads lists the fence cylinders first, then the spheres in the order
 //! they were first reported. It is rebuilt only when something changes.

@@ -44,6 +44,32 @@ impl Outbox {
         &self.buf
     }
 
+    /// The queued bytes in pieces of at most `max` bytes that end on frame boundaries, so a
+    /// transport that limits one write (one datagram, one shared-memory sample) never cuts a
+    /// frame in two. (`max` ≥ one frame, [`MAX_FRAME_LEN`].)
+    pub fn chunks(&self, max: usize) -> impl Iterator<Item = &[u8]> {
+        let max = max.max(MAX_FRAME_LEN);
+        let mut rest: &[u8] = &self.buf;
+        core::iter::from_fn(move || {
+            if rest.is_empty() {
+                return None;
+            }
+            // Every queued frame is an unsigned MAVLink 2 frame: 10 header bytes, the payload
+            // (its length in byte 1), 2 checksum bytes.
+            let mut end = 0;
+            while end < rest.len() {
+                let len = 12 + rest[end + 1] as usize;
+                if end + len > max {
+                    break;
+                }
+                end += len;
+            }
+            let (chunk, tail) = rest.split_at(end);
+            rest = tail;
+            Some(chunk)
+        })
+    }
+
     /// Empties the queue (after sending).
     pub fn clear(&mut self) {
         self.buf.clear();
@@ -57,5 +83,40 @@ impl Outbox {
     /// Frames dropped because the buffer was full.
     pub fn dropped(&self) -> u32 {
         self.dropped
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use cbfly_link::messages::ParamValue;
+    use cbfly_link::FrameParser;
+
+    #[test]
+    fn chunks_end_on_frame_boundaries_and_lose_nothing() {
+        let mut out = Outbox::default();
+        for i in 0..100u16 {
+            out.push(&ParamValue {
+                param_value: f32::from(i),
+                param_count: 100,
+                param_index: i,
+                param_id: *b"SOME_PARAMETER_X",
+                param_type: 9,
+            });
+        }
+        assert!(out.bytes().len() > 2048);
+        let mut parser = FrameParser::new();
+        let mut got = 0u16;
+        for chunk in out.chunks(2048) {
+            assert!(chunk.len() <= 2048);
+            parser.push(chunk, |f| {
+                assert_eq!(f.decode::<ParamValue>().unwrap().param_index, got);
+                got += 1;
+            });
+            // Each chunk holds whole frames: nothing is left over at its end.
+            assert_eq!(parser.pending(), 0);
+        }
+        assert_eq!(got, 100);
+        assert_eq!(parser.stats().errors(), 0);
     }
 }

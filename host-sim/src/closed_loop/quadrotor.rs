@@ -20,7 +20,7 @@ use nalgebra::{Matrix3, Vector3};
 
 use super::{ClosedLoop, Record};
 use crate::plant::quadrotor::{Quadrotor, QuadrotorParams, QuadrotorState};
-use crate::scenario::schema::{GuardsSection, VehicleSection};
+use crate::scenario::schema::{GuardsSection, InitialSection, VehicleSection};
 use crate::scenario::{positive_finite, required, Airframe, FieldError, Scenario};
 
 enum Controller {
@@ -57,6 +57,19 @@ pub fn plant_params(v: &VehicleSection) -> QuadrotorParams {
         wind_ned_m_s: Vector3::from(v.wind_ned_m_s),
         gravity_m_s2: v.gravity_m_s2,
     }
+}
+
+/// The scenario's quadrotor plant and its initial state: hovering at the initial position and
+/// heading, with the initial velocity. Shared with the SITL plant.
+pub fn plant_and_start(
+    v: &VehicleSection,
+    init: &InitialSection,
+) -> Result<(Quadrotor, QuadrotorState), FieldError> {
+    let plant = Quadrotor::new(plant_params(v))
+        .map_err(|e| FieldError::new(format!("vehicle.{}", vehicle_key(e.field)), e.reason))?;
+    let mut state = plant.hover_state(Vector3::from(init.pos_ned_m), init.yaw_rad);
+    state.vel_ned_m_s = Vector3::from(init.vel_ned_m_s);
+    Ok((plant, state))
 }
 
 fn vehicle_key(plant_field: &str) -> &str {
@@ -100,8 +113,7 @@ impl<'a> QuadrotorLoop<'a> {
             .as_ref()
             .ok_or_else(|| FieldError::missing("vehicle", context))?;
         let params = plant_params(vehicle);
-        let plant = Quadrotor::new(params)
-            .map_err(|e| FieldError::new(format!("vehicle.{}", vehicle_key(e.field)), e.reason))?;
+        let (plant, state) = plant_and_start(vehicle, &f.initial)?;
         let mixer = Mixer::quad_x(
             params.arm_length_m,
             params.max_rotor_thrust_n(),
@@ -120,9 +132,6 @@ impl<'a> QuadrotorLoop<'a> {
                 .ok_or_else(|| FieldError::missing("guards", context))?,
             4.0 * params.max_rotor_thrust_n(),
         )?;
-        let init = &f.initial;
-        let mut state = plant.hover_state(Vector3::from(init.pos_ned_m), init.yaw_rad);
-        state.vel_ned_m_s = Vector3::from(init.vel_ned_m_s);
 
         let controller = match scenario.airframe {
             Airframe::QuadrotorHierarchical => {

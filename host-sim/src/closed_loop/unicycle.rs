@@ -11,7 +11,27 @@ use nalgebra::Vector3;
 use super::point_mass::second_order_parts;
 use super::{ClosedLoop, Record};
 use crate::plant::unicycle::{Unicycle, UnicycleInput, UnicycleParams, UnicycleState};
+use crate::scenario::schema::UnicycleSection;
 use crate::scenario::{FieldError, Scenario};
+
+/// The scenario's unicycle plant, its initial state, and its initial speed (the initial
+/// velocity's component along the heading). Shared with the SITL plant.
+pub fn plant_and_start(
+    scenario: &Scenario,
+    section: &UnicycleSection,
+) -> Result<(Unicycle, UnicycleState, f64), FieldError> {
+    let plant = Unicycle::new(UnicycleParams {
+        max_speed_m_s: Some(section.max_speed_m_s),
+        max_turn_rate_rad_s: Some(section.max_turn_rate_rad_s),
+    })
+    .map_err(|e| FieldError::new(format!("unicycle.{}", e.field), e.reason))?;
+    let init = &scenario.file.initial;
+    let heading = init.yaw_rad;
+    let v0 = Vector3::from(init.vel_ned_m_s);
+    let speed0 = v0.x * heading.cos() + v0.y * heading.sin();
+    let state = UnicycleState::new(init.pos_ned_m[0], init.pos_ned_m[1], heading);
+    Ok((plant, state, speed0))
+}
 
 /// The unicycle closed loop.
 pub struct UnicycleLoop<'a> {
@@ -43,22 +63,13 @@ impl<'a> UnicycleLoop<'a> {
             },
         )
         .map_err(|e| FieldError::from_param("unicycle", e, &[]))?;
-        let plant = Unicycle::new(UnicycleParams {
-            max_speed_m_s: Some(section.max_speed_m_s),
-            max_turn_rate_rad_s: Some(section.max_turn_rate_rad_s),
-        })
-        .map_err(|e| FieldError::new(format!("unicycle.{}", e.field), e.reason))?;
-        let init = &scenario.file.initial;
-        let heading = init.yaw_rad;
-        // The initial speed is the initial velocity's component along the heading.
-        let v0 = Vector3::from(init.vel_ned_m_s);
-        let speed0 = v0.x * heading.cos() + v0.y * heading.sin();
+        let (plant, state, speed0) = plant_and_start(scenario, section)?;
         Ok(Self {
             scenario,
             controller,
             compensator: SpeedCompensator::new(speed0),
             plant,
-            state: UnicycleState::new(init.pos_ned_m[0], init.pos_ned_m[1], heading),
+            state,
             substeps: scenario.file.run.physics_substeps as usize,
         })
     }

@@ -2,17 +2,17 @@
 //! following PX4's simulator interface (reference/mavlink-interop.md §2).
 //!
 //! 1. **Handshake**: wait for the firmware's HEARTBEAT (PX4 speaks first).
-//! 2. **Set-up**, on simulator time before t = 0: one sensor set at t = −dt (so the firmware
-//!    has a state to arm on), every parameter the scenario implies (PARAM_SET, each checked
+//! 2. **Set-up**, before t = 0: every parameter the scenario implies (PARAM_SET, each checked
 //!    against its PARAM_VALUE echo), the fence circles (mission protocol, as MAVSDK uploads
-//!    them), then ARM (400) and DO_SET_MODE AUTO.MISSION (176), each checked against its ACK.
+//!    them), one sensor set at t = −dt (so the firmware has a state to arm on), then ARM (400)
+//!    and DO_SET_MODE AUTO.MISSION (176), each checked against its ACK.
 //! 3. **Run**: every control period, OBSTACLE_DISTANCE_3D for each sphere within the sensor's
 //!    range, HIL_STATE_QUATERNION, ODOMETRY, HIL_GPS (5 Hz) and HIL_SENSOR last; in lockstep,
 //!    wait for the HIL_ACTUATOR_CONTROLS stamped with the same time (and the tick's
 //!    DEBUG_FLOAT_ARRAY diagnostics before it), then step the plant. In real time, the plant
 //!    steps on the wall clock with the latest actuator message.
 //!
-//! Every frame either way goes into flight.tlog. If the firmware stops answering (its process
+//! Every frame either way goes into flight.tlog, stamped with the wall clock. If the firmware stops answering (its process
 //! exits, or no actuator message for [`FIRMWARE_TIMEOUT`]), the run stops with an error and
 //! the records so far.
 
@@ -42,7 +42,7 @@ use crate::tlog::{unix_time_us, TlogWriter};
 pub const FIRMWARE_TIMEOUT: Duration = Duration::from_secs(5);
 /// Simulator time at t = 0 \[µs\].
 pub const T0_US: u64 = 1_000_000;
-/// The simulator's MAVLink ids (PX4's simulators send as 1/200... we use component 200).
+/// The simulator's MAVLink ids (system 1, component 200, as Gazebo's PX4 plugin sends).
 pub const SIM_HEADER: (u8, u8) = (1, 200);
 
 /// Where the firmware runs.
@@ -511,6 +511,34 @@ fn wait_for(
     Ok(())
 }
 
+/// Sends `msg` and waits 0.5 s for the answer `answer` picks out, up to four times (as MAVSDK
+/// retries); `None` when none came. A dead firmware is an error.
+fn request<M: Message, T>(
+    link: &mut Link,
+    running: &mut Running,
+    msg: &M,
+    what: &str,
+    answer: &mut dyn FnMut(&Frame) -> Option<T>,
+) -> Result<Option<T>, String> {
+    let mut got = None;
+    for _ in 0..4 {
+        link.send(msg)?;
+        let r = wait_for(link, running, what, Duration::from_millis(500), &mut |f| {
+            if got.is_none() {
+                got = answer(f);
+            }
+            got.is_some()
+        });
+        match r {
+            Ok(()) => break,
+            // Only a timeout is retried; a dead firmware ends the run.
+            Err(e) if running.dead().is_some() => return Err(e),
+            Err(_) => {}
+        }
+    }
+    Ok(got)
+}
+
 fn command(
     link: &mut Link,
     running: &mut Running,
@@ -527,20 +555,11 @@ fn command(
         target_component: 1,
         ..Default::default()
     };
-    let mut result = None;
-    for _ in 0..4 {
-        link.send(&msg)?;
-        let r = wait_for(link, running, what, Duration::from_millis(500), &mut |f| {
-            if let Some(a) = f.decode::<CommandAck>().filter(|a| a.command == cmd) {
-                result = Some(a.result);
-                return true;
-            }
-            false
-        });
-        if r.is_ok() {
-            break;
-        }
-    }
+    let result = request(link, running, &msg, what, &mut |f| {
+        f.decode::<CommandAck>()
+            .filter(|a| a.command == cmd)
+            .map(|a| a.result)
+    })?;
     match result {
         Some(0) => Ok(()),
         Some(r) => Err(format!(
@@ -564,32 +583,24 @@ fn setup(
     for (name, value) in params {
         let mut id = [0u8; 16];
         id[..name.len()].copy_from_slice(name.as_bytes());
-        let mut echo = None;
-        for _ in 0..4 {
-            link.send(&ParamSet {
-                param_value: *value,
-                target_system: 1,
-                target_component: 1,
-                param_id: id,
-                param_type: 9,
-            })?;
-            let r = wait_for(
-                link,
-                running,
-                &format!("PARAM_VALUE {name}"),
-                Duration::from_millis(500),
-                &mut |f| {
-                    if let Some(v) = f.decode::<ParamValue>().filter(|v| v.param_id == id) {
-                        echo = Some(v.param_value);
-                        return true;
-                    }
-                    false
-                },
-            );
-            if r.is_ok() {
-                break;
-            }
-        }
+        let set = ParamSet {
+            param_value: *value,
+            target_system: 1,
+            target_component: 1,
+            param_id: id,
+            param_type: 9,
+        };
+        let echo = request(
+            link,
+            running,
+            &set,
+            &format!("PARAM_VALUE {name}"),
+            &mut |f| {
+                f.decode::<ParamValue>()
+                    .filter(|v| v.param_id == id)
+                    .map(|v| v.param_value)
+            },
+        )?;
         match echo {
             Some(v) if v == *value || (v.is_nan() && value.is_nan()) => {}
             Some(v) => {
@@ -609,43 +620,26 @@ fn setup(
             target_component: 1,
             mission_type: 1,
         })?;
+        // Serve MISSION_REQUEST_INTs until the MISSION_ACK (the firmware re-requests on its
+        // own timeout, so a lost item is asked for again).
         let mut acked = None;
-        let mut requests: Vec<u16> = Vec::new();
-        wait_for(
-            link,
-            running,
-            "the fence upload",
-            Duration::from_secs(5),
-            &mut |f| {
-                if let Some(r) = f.decode::<MissionRequestInt>() {
-                    requests.push(r.seq);
-                }
-                if let Some(a) = f.decode::<MissionAck>() {
-                    acked = Some(a.type_);
-                    return true;
-                }
-                !requests.is_empty()
-            },
-        )?;
         while acked.is_none() {
-            let Some(seq) = requests.pop() else {
-                wait_for(
-                    link,
-                    running,
-                    "the fence upload",
-                    Duration::from_secs(5),
-                    &mut |f| {
-                        if let Some(r) = f.decode::<MissionRequestInt>() {
-                            requests.push(r.seq);
-                            return true;
-                        }
-                        if let Some(a) = f.decode::<MissionAck>() {
-                            acked = Some(a.type_);
-                            return true;
-                        }
-                        false
-                    },
-                )?;
+            let mut request = None;
+            wait_for(
+                link,
+                running,
+                "the fence upload",
+                Duration::from_secs(5),
+                &mut |f| {
+                    if let Some(a) = f.decode::<MissionAck>() {
+                        acked = Some(a.type_);
+                    } else if let Some(r) = f.decode::<MissionRequestInt>() {
+                        request = Some(r.seq);
+                    }
+                    acked.is_some() || request.is_some()
+                },
+            )?;
+            let Some(seq) = request.filter(|_| acked.is_none()) else {
                 continue;
             };
             let o = circles
@@ -693,8 +687,18 @@ fn setup(
     Ok(())
 }
 
-fn record_from(plant: &SitlPlant, t_s: f64, s: &Scenario, d: &TickDiagnostics) -> Record {
+/// The tick's record: the plant's state, the firmware's diagnostics, the motors it commanded.
+fn record_from(
+    plant: &SitlPlant,
+    t_s: f64,
+    s: &Scenario,
+    d: &TickDiagnostics,
+    controls: &[f32; 16],
+) -> Record {
     let mut rec = plant.record(t_s);
+    if let SitlPlant::Quadrotor { .. } = plant {
+        rec.motors = core::array::from_fn(|i| f64::from(controls[i]));
+    }
     rec.ref_pos_ned_m = d.ref_pos_ned_m.map(f64::from);
     rec.ref_yaw_rad = f64::from(d.ref_yaw_rad);
     rec.command_ned = d.command_ned.map(f64::from);
@@ -754,7 +758,7 @@ fn run_lockstep(
         send_sensors(link, s, plant, home, t_us, k as u64)?;
         let mut diag = None;
         let mut controls = None;
-        let mut waited = Duration::ZERO;
+        let deadline = Instant::now() + FIRMWARE_TIMEOUT;
         while controls.is_none() {
             link.poll(Duration::from_millis(100), &mut |f| {
                 if let Some(d) = f
@@ -772,11 +776,10 @@ fn run_lockstep(
                 }
             })?;
             if controls.is_none() {
-                waited += Duration::from_millis(100);
                 if let Some(why) = running.dead() {
                     return Err(format!("{why} at t = {:.3} s", k as f64 * s.dt_s));
                 }
-                if waited >= FIRMWARE_TIMEOUT {
+                if Instant::now() >= deadline {
                     return Err(format!("the firmware stopped answering at t = {:.3} s (no HIL_ACTUATOR_CONTROLS for {} s)", k as f64 * s.dt_s, FIRMWARE_TIMEOUT.as_secs()));
                 }
             }
@@ -787,12 +790,9 @@ fn run_lockstep(
         out.report.max_compute_us = out.report.max_compute_us.max(f64::from(d.compute_us));
         compute_total += f64::from(d.compute_us);
         out.report.mean_compute_us = compute_total / (k + 1) as f64;
-        let mut rec = record_from(plant, k as f64 * s.dt_s, s, &d);
         let controls = controls.unwrap_or([0.0; 16]);
-        if let SitlPlant::Quadrotor { .. } = plant {
-            rec.motors = core::array::from_fn(|i| f64::from(controls[i]));
-        }
-        out.records.push(rec);
+        out.records
+            .push(record_from(plant, k as f64 * s.dt_s, s, &d, &controls));
         plant.step(&controls, s.dt_s);
         if k % every == 0 {
             progress(k as f64 / n.max(1) as f64);
@@ -867,11 +867,8 @@ fn run_realtime(
         } else {
             0.0
         };
-        let mut rec = record_from(plant, k as f64 * s.dt_s, s, &diag);
-        if let SitlPlant::Quadrotor { .. } = plant {
-            rec.motors = core::array::from_fn(|i| f64::from(controls[i]));
-        }
-        out.records.push(rec);
+        out.records
+            .push(record_from(plant, k as f64 * s.dt_s, s, &diag, &controls));
         plant.step(&controls, s.dt_s);
         if k % every == 0 {
             progress(k as f64 / n.max(1) as f64);

@@ -7,11 +7,11 @@
 use nalgebra::{UnitQuaternion, Vector3};
 
 use super::sensors::{TrueState, STANDARD_GRAVITY_M_S2};
-use crate::closed_loop::quadrotor::plant_params;
 use crate::closed_loop::Record;
+use crate::closed_loop::{quadrotor, unicycle};
 use crate::plant::double_integrator::{DoubleIntegrator, PointMassState};
 use crate::plant::quadrotor::{Quadrotor, QuadrotorState};
-use crate::plant::unicycle::{Unicycle, UnicycleInput, UnicycleParams, UnicycleState};
+use crate::plant::unicycle::{Unicycle, UnicycleInput, UnicycleState};
 use crate::scenario::{Airframe, FieldError, Scenario};
 
 /// One airframe's plant and state.
@@ -29,6 +29,8 @@ pub enum SitlPlant {
         speed_m_s: f64,
         /// The last commanded turn rate \[rad/s\].
         turn_rate_rad_s: f64,
+        /// RK4 steps per control period.
+        substeps: usize,
     },
     /// Examples 3 and 4.
     Quadrotor {
@@ -58,18 +60,13 @@ impl SitlPlant {
                     .unicycle
                     .as_ref()
                     .ok_or_else(|| FieldError::missing("unicycle", "for airframe unicycle"))?;
-                let plant = Unicycle::new(UnicycleParams {
-                    max_speed_m_s: Some(u.max_speed_m_s),
-                    max_turn_rate_rad_s: Some(u.max_turn_rate_rad_s),
-                })
-                .map_err(|e| FieldError::new(format!("unicycle.{}", e.field), e.reason))?;
-                let h = init.yaw_rad;
-                let v0 = Vector3::from(init.vel_ned_m_s);
+                let (plant, state, speed_m_s) = unicycle::plant_and_start(s, u)?;
                 Self::Unicycle {
                     plant,
-                    state: UnicycleState::new(init.pos_ned_m[0], init.pos_ned_m[1], h),
-                    speed_m_s: v0.x * h.cos() + v0.y * h.sin(),
+                    state,
+                    speed_m_s,
                     turn_rate_rad_s: 0.0,
+                    substeps: s.file.run.physics_substeps as usize,
                 }
             }
             Airframe::QuadrotorHierarchical | Airframe::QuadrotorDfl => {
@@ -78,10 +75,7 @@ impl SitlPlant {
                     .vehicle
                     .as_ref()
                     .ok_or_else(|| FieldError::missing("vehicle", "for a quadrotor"))?;
-                let plant = Quadrotor::new(plant_params(v))
-                    .map_err(|e| FieldError::new(format!("vehicle.{}", e.field), e.reason))?;
-                let mut state = plant.hover_state(Vector3::from(init.pos_ned_m), init.yaw_rad);
-                state.vel_ned_m_s = Vector3::from(init.vel_ned_m_s);
+                let (plant, state) = quadrotor::plant_and_start(v, &s.file.initial)?;
                 Self::Quadrotor {
                     plant,
                     state,
@@ -151,6 +145,7 @@ impl SitlPlant {
                 state,
                 speed_m_s,
                 turn_rate_rad_s,
+                substeps,
             } => {
                 let input = UnicycleInput {
                     speed_m_s: f64::from(controls[0]),
@@ -158,7 +153,11 @@ impl SitlPlant {
                 };
                 *speed_m_s = input.speed_m_s;
                 *turn_rate_rad_s = input.turn_rate_rad_s;
-                *state = plant.step(state, &input, dt_s);
+                // As the reference loop: `substeps` RK4 steps per control period.
+                let h = dt_s / *substeps as f64;
+                for _ in 0..*substeps {
+                    *state = plant.step(state, &input, h);
+                }
             }
             Self::Quadrotor {
                 plant,
