@@ -3,6 +3,7 @@
 //! - [`crc`], [`codec`], [`frame`]: MAVLink 2 framing with fixed buffers (no heap): a
 //!   streaming parser that resynchronises after garbage and counts what it drops, and an
 //!   encoder.
+//! - [`consts`]: the MAVLink enums used (MAV_CMD, MAV_RESULT, frames, …), generated the same way.
 //! - [`messages`]: the messages the firmware and the simulator exchange, generated from the
 //!   MAVLink definitions (common and ardupilotmega dialects) by
 //!   `scripts/gen-mavlink-messages.py`. Only these are decoded, which keeps flash small.
@@ -15,6 +16,7 @@ pub mod crc;
 pub mod diag;
 pub mod frame;
 pub mod geo;
+pub mod consts;
 pub mod messages;
 #[cfg(feature = "std")]
 pub mod transport;

@@ -2,11 +2,7 @@
 // ardupilotmega dialect). Do not edit by hand.
 //! The MAVLink messages cbfly handles: one plain struct per message, fields in wire order,
 //! with MAVLink 2 payload truncation on encode and zero extension on decode.
-#![allow(
-    missing_docs,
-    clippy::derivable_impls,
-    clippy::field_reassign_with_default
-)]
+#![allow(missing_docs, clippy::derivable_impls, clippy::field_reassign_with_default)]
 
 use crate::codec::{PayloadReader, PayloadWriter};
 use crate::Message;
@@ -1922,7 +1918,10 @@ pub struct Timesync {
 
 impl Default for Timesync {
     fn default() -> Self {
-        Self { tc1: 0, ts1: 0 }
+        Self {
+            tc1: 0,
+            ts1: 0,
+        }
     }
 }
 
@@ -2478,6 +2477,506 @@ impl Message for Statustext {
     }
 }
 
+/// GPS_RAW_INT (#24), 52-byte payload.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GpsRawInt {
+    /// `time_usec` \[us\].
+    pub time_usec: u64,
+    /// `lat` \[degE7\].
+    pub lat: i32,
+    /// `lon` \[degE7\].
+    pub lon: i32,
+    /// `alt` \[mm\].
+    pub alt: i32,
+    /// `eph`.
+    pub eph: u16,
+    /// `epv`.
+    pub epv: u16,
+    /// `vel` \[cm/s\].
+    pub vel: u16,
+    /// `cog` \[cdeg\].
+    pub cog: u16,
+    /// `fix_type`.
+    pub fix_type: u8,
+    /// `satellites_visible`.
+    pub satellites_visible: u8,
+    /// `alt_ellipsoid` \[mm\].
+    pub alt_ellipsoid: i32,
+    /// `h_acc` \[mm\].
+    pub h_acc: u32,
+    /// `v_acc` \[mm\].
+    pub v_acc: u32,
+    /// `vel_acc` \[mm/s\].
+    pub vel_acc: u32,
+    /// `hdg_acc` \[degE5\].
+    pub hdg_acc: u32,
+    /// `yaw` \[cdeg\].
+    pub yaw: u16,
+}
+
+impl Default for GpsRawInt {
+    fn default() -> Self {
+        Self {
+            time_usec: 0,
+            lat: 0,
+            lon: 0,
+            alt: 0,
+            eph: 0,
+            epv: 0,
+            vel: 0,
+            cog: 0,
+            fix_type: 0,
+            satellites_visible: 0,
+            alt_ellipsoid: 0,
+            h_acc: 0,
+            v_acc: 0,
+            vel_acc: 0,
+            hdg_acc: 0,
+            yaw: 0,
+        }
+    }
+}
+
+impl Message for GpsRawInt {
+    const ID: u32 = 24;
+    const NAME: &'static str = "GPS_RAW_INT";
+    const CRC_EXTRA: u8 = 24;
+    const PAYLOAD_LEN: usize = 52;
+
+    fn write_payload(&self, w: &mut PayloadWriter<'_>) {
+        w.u64(self.time_usec);
+        w.i32(self.lat);
+        w.i32(self.lon);
+        w.i32(self.alt);
+        w.u16(self.eph);
+        w.u16(self.epv);
+        w.u16(self.vel);
+        w.u16(self.cog);
+        w.u8(self.fix_type);
+        w.u8(self.satellites_visible);
+        w.i32(self.alt_ellipsoid);
+        w.u32(self.h_acc);
+        w.u32(self.v_acc);
+        w.u32(self.vel_acc);
+        w.u32(self.hdg_acc);
+        w.u16(self.yaw);
+    }
+
+    fn read_payload(r: &mut PayloadReader<'_>) -> Self {
+        let mut m = Self::default();
+        m.time_usec = r.u64();
+        m.lat = r.i32();
+        m.lon = r.i32();
+        m.alt = r.i32();
+        m.eph = r.u16();
+        m.epv = r.u16();
+        m.vel = r.u16();
+        m.cog = r.u16();
+        m.fix_type = r.u8();
+        m.satellites_visible = r.u8();
+        m.alt_ellipsoid = r.i32();
+        m.h_acc = r.u32();
+        m.v_acc = r.u32();
+        m.vel_acc = r.u32();
+        m.hdg_acc = r.u32();
+        m.yaw = r.u16();
+        m
+    }
+}
+
+/// ALTITUDE (#141), 32-byte payload.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Altitude {
+    /// `time_usec` \[us\].
+    pub time_usec: u64,
+    /// `altitude_monotonic` \[m\].
+    pub altitude_monotonic: f32,
+    /// `altitude_amsl` \[m\].
+    pub altitude_amsl: f32,
+    /// `altitude_local` \[m\].
+    pub altitude_local: f32,
+    /// `altitude_relative` \[m\].
+    pub altitude_relative: f32,
+    /// `altitude_terrain` \[m\].
+    pub altitude_terrain: f32,
+    /// `bottom_clearance` \[m\].
+    pub bottom_clearance: f32,
+}
+
+impl Default for Altitude {
+    fn default() -> Self {
+        Self {
+            time_usec: 0,
+            altitude_monotonic: 0.0,
+            altitude_amsl: 0.0,
+            altitude_local: 0.0,
+            altitude_relative: 0.0,
+            altitude_terrain: 0.0,
+            bottom_clearance: 0.0,
+        }
+    }
+}
+
+impl Message for Altitude {
+    const ID: u32 = 141;
+    const NAME: &'static str = "ALTITUDE";
+    const CRC_EXTRA: u8 = 47;
+    const PAYLOAD_LEN: usize = 32;
+
+    fn write_payload(&self, w: &mut PayloadWriter<'_>) {
+        w.u64(self.time_usec);
+        w.f32(self.altitude_monotonic);
+        w.f32(self.altitude_amsl);
+        w.f32(self.altitude_local);
+        w.f32(self.altitude_relative);
+        w.f32(self.altitude_terrain);
+        w.f32(self.bottom_clearance);
+    }
+
+    fn read_payload(r: &mut PayloadReader<'_>) -> Self {
+        let mut m = Self::default();
+        m.time_usec = r.u64();
+        m.altitude_monotonic = r.f32();
+        m.altitude_amsl = r.f32();
+        m.altitude_local = r.f32();
+        m.altitude_relative = r.f32();
+        m.altitude_terrain = r.f32();
+        m.bottom_clearance = r.f32();
+        m
+    }
+}
+
+/// VFR_HUD (#74), 20-byte payload.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VfrHud {
+    /// `airspeed` \[m/s\].
+    pub airspeed: f32,
+    /// `groundspeed` \[m/s\].
+    pub groundspeed: f32,
+    /// `alt` \[m\].
+    pub alt: f32,
+    /// `climb` \[m/s\].
+    pub climb: f32,
+    /// `heading` \[deg\].
+    pub heading: i16,
+    /// `throttle` \[%\].
+    pub throttle: u16,
+}
+
+impl Default for VfrHud {
+    fn default() -> Self {
+        Self {
+            airspeed: 0.0,
+            groundspeed: 0.0,
+            alt: 0.0,
+            climb: 0.0,
+            heading: 0,
+            throttle: 0,
+        }
+    }
+}
+
+impl Message for VfrHud {
+    const ID: u32 = 74;
+    const NAME: &'static str = "VFR_HUD";
+    const CRC_EXTRA: u8 = 20;
+    const PAYLOAD_LEN: usize = 20;
+
+    fn write_payload(&self, w: &mut PayloadWriter<'_>) {
+        w.f32(self.airspeed);
+        w.f32(self.groundspeed);
+        w.f32(self.alt);
+        w.f32(self.climb);
+        w.i16(self.heading);
+        w.u16(self.throttle);
+    }
+
+    fn read_payload(r: &mut PayloadReader<'_>) -> Self {
+        let mut m = Self::default();
+        m.airspeed = r.f32();
+        m.groundspeed = r.f32();
+        m.alt = r.f32();
+        m.climb = r.f32();
+        m.heading = r.i16();
+        m.throttle = r.u16();
+        m
+    }
+}
+
+/// NAMED_VALUE_FLOAT (#251), 18-byte payload.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NamedValueFloat {
+    /// `time_boot_ms` \[ms\].
+    pub time_boot_ms: u32,
+    /// `value`.
+    pub value: f32,
+    /// `name`.
+    pub name: [u8; 10],
+}
+
+impl Default for NamedValueFloat {
+    fn default() -> Self {
+        Self {
+            time_boot_ms: 0,
+            value: 0.0,
+            name: [0; 10],
+        }
+    }
+}
+
+impl Message for NamedValueFloat {
+    const ID: u32 = 251;
+    const NAME: &'static str = "NAMED_VALUE_FLOAT";
+    const CRC_EXTRA: u8 = 170;
+    const PAYLOAD_LEN: usize = 18;
+
+    fn write_payload(&self, w: &mut PayloadWriter<'_>) {
+        w.u32(self.time_boot_ms);
+        w.f32(self.value);
+        for v in &self.name {
+            w.u8(*v);
+        }
+    }
+
+    fn read_payload(r: &mut PayloadReader<'_>) -> Self {
+        let mut m = Self::default();
+        m.time_boot_ms = r.u32();
+        m.value = r.f32();
+        for v in m.name.iter_mut() {
+            *v = r.u8();
+        }
+        m
+    }
+}
+
+/// SET_MODE (#11), 6-byte payload.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SetMode {
+    /// `custom_mode`.
+    pub custom_mode: u32,
+    /// `target_system`.
+    pub target_system: u8,
+    /// `base_mode`.
+    pub base_mode: u8,
+}
+
+impl Default for SetMode {
+    fn default() -> Self {
+        Self {
+            custom_mode: 0,
+            target_system: 0,
+            base_mode: 0,
+        }
+    }
+}
+
+impl Message for SetMode {
+    const ID: u32 = 11;
+    const NAME: &'static str = "SET_MODE";
+    const CRC_EXTRA: u8 = 89;
+    const PAYLOAD_LEN: usize = 6;
+
+    fn write_payload(&self, w: &mut PayloadWriter<'_>) {
+        w.u32(self.custom_mode);
+        w.u8(self.target_system);
+        w.u8(self.base_mode);
+    }
+
+    fn read_payload(r: &mut PayloadReader<'_>) -> Self {
+        let mut m = Self::default();
+        m.custom_mode = r.u32();
+        m.target_system = r.u8();
+        m.base_mode = r.u8();
+        m
+    }
+}
+
+/// MESSAGE_INTERVAL (#244), 6-byte payload.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MessageInterval {
+    /// `interval_us` \[us\].
+    pub interval_us: i32,
+    /// `message_id`.
+    pub message_id: u16,
+}
+
+impl Default for MessageInterval {
+    fn default() -> Self {
+        Self {
+            interval_us: 0,
+            message_id: 0,
+        }
+    }
+}
+
+impl Message for MessageInterval {
+    const ID: u32 = 244;
+    const NAME: &'static str = "MESSAGE_INTERVAL";
+    const CRC_EXTRA: u8 = 95;
+    const PAYLOAD_LEN: usize = 6;
+
+    fn write_payload(&self, w: &mut PayloadWriter<'_>) {
+        w.i32(self.interval_us);
+        w.u16(self.message_id);
+    }
+
+    fn read_payload(r: &mut PayloadReader<'_>) -> Self {
+        let mut m = Self::default();
+        m.interval_us = r.i32();
+        m.message_id = r.u16();
+        m
+    }
+}
+
+/// MISSION_REQUEST (#40), 5-byte payload.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MissionRequest {
+    /// `seq`.
+    pub seq: u16,
+    /// `target_system`.
+    pub target_system: u8,
+    /// `target_component`.
+    pub target_component: u8,
+    /// `mission_type`.
+    pub mission_type: u8,
+}
+
+impl Default for MissionRequest {
+    fn default() -> Self {
+        Self {
+            seq: 0,
+            target_system: 0,
+            target_component: 0,
+            mission_type: 0,
+        }
+    }
+}
+
+impl Message for MissionRequest {
+    const ID: u32 = 40;
+    const NAME: &'static str = "MISSION_REQUEST";
+    const CRC_EXTRA: u8 = 230;
+    const PAYLOAD_LEN: usize = 5;
+
+    fn write_payload(&self, w: &mut PayloadWriter<'_>) {
+        w.u16(self.seq);
+        w.u8(self.target_system);
+        w.u8(self.target_component);
+        w.u8(self.mission_type);
+    }
+
+    fn read_payload(r: &mut PayloadReader<'_>) -> Self {
+        let mut m = Self::default();
+        m.seq = r.u16();
+        m.target_system = r.u8();
+        m.target_component = r.u8();
+        m.mission_type = r.u8();
+        m
+    }
+}
+
+/// MISSION_ITEM (#39), 38-byte payload.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MissionItem {
+    /// `param1`.
+    pub param1: f32,
+    /// `param2`.
+    pub param2: f32,
+    /// `param3`.
+    pub param3: f32,
+    /// `param4`.
+    pub param4: f32,
+    /// `x`.
+    pub x: f32,
+    /// `y`.
+    pub y: f32,
+    /// `z`.
+    pub z: f32,
+    /// `seq`.
+    pub seq: u16,
+    /// `command`.
+    pub command: u16,
+    /// `target_system`.
+    pub target_system: u8,
+    /// `target_component`.
+    pub target_component: u8,
+    /// `frame`.
+    pub frame: u8,
+    /// `current`.
+    pub current: u8,
+    /// `autocontinue`.
+    pub autocontinue: u8,
+    /// `mission_type`.
+    pub mission_type: u8,
+}
+
+impl Default for MissionItem {
+    fn default() -> Self {
+        Self {
+            param1: 0.0,
+            param2: 0.0,
+            param3: 0.0,
+            param4: 0.0,
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+            seq: 0,
+            command: 0,
+            target_system: 0,
+            target_component: 0,
+            frame: 0,
+            current: 0,
+            autocontinue: 0,
+            mission_type: 0,
+        }
+    }
+}
+
+impl Message for MissionItem {
+    const ID: u32 = 39;
+    const NAME: &'static str = "MISSION_ITEM";
+    const CRC_EXTRA: u8 = 254;
+    const PAYLOAD_LEN: usize = 38;
+
+    fn write_payload(&self, w: &mut PayloadWriter<'_>) {
+        w.f32(self.param1);
+        w.f32(self.param2);
+        w.f32(self.param3);
+        w.f32(self.param4);
+        w.f32(self.x);
+        w.f32(self.y);
+        w.f32(self.z);
+        w.u16(self.seq);
+        w.u16(self.command);
+        w.u8(self.target_system);
+        w.u8(self.target_component);
+        w.u8(self.frame);
+        w.u8(self.current);
+        w.u8(self.autocontinue);
+        w.u8(self.mission_type);
+    }
+
+    fn read_payload(r: &mut PayloadReader<'_>) -> Self {
+        let mut m = Self::default();
+        m.param1 = r.f32();
+        m.param2 = r.f32();
+        m.param3 = r.f32();
+        m.param4 = r.f32();
+        m.x = r.f32();
+        m.y = r.f32();
+        m.z = r.f32();
+        m.seq = r.u16();
+        m.command = r.u16();
+        m.target_system = r.u8();
+        m.target_component = r.u8();
+        m.frame = r.u8();
+        m.current = r.u8();
+        m.autocontinue = r.u8();
+        m.mission_type = r.u8();
+        m
+    }
+}
+
 /// CRC_EXTRA of a message id this crate knows, `None` for the others.
 pub const fn crc_extra(id: u32) -> Option<u8> {
     match id {
@@ -2517,6 +3016,14 @@ pub const fn crc_extra(id: u32) -> Option<u8> {
         242 => Some(HomePosition::CRC_EXTRA),
         148 => Some(AutopilotVersion::CRC_EXTRA),
         253 => Some(Statustext::CRC_EXTRA),
+        24 => Some(GpsRawInt::CRC_EXTRA),
+        141 => Some(Altitude::CRC_EXTRA),
+        74 => Some(VfrHud::CRC_EXTRA),
+        251 => Some(NamedValueFloat::CRC_EXTRA),
+        11 => Some(SetMode::CRC_EXTRA),
+        244 => Some(MessageInterval::CRC_EXTRA),
+        40 => Some(MissionRequest::CRC_EXTRA),
+        39 => Some(MissionItem::CRC_EXTRA),
         _ => None,
     }
 }
@@ -2559,6 +3066,14 @@ pub const KNOWN: &[(u32, &str)] = &[
     (242, "HOME_POSITION"),
     (148, "AUTOPILOT_VERSION"),
     (253, "STATUSTEXT"),
+    (24, "GPS_RAW_INT"),
+    (141, "ALTITUDE"),
+    (74, "VFR_HUD"),
+    (251, "NAMED_VALUE_FLOAT"),
+    (11, "SET_MODE"),
+    (244, "MESSAGE_INTERVAL"),
+    (40, "MISSION_REQUEST"),
+    (39, "MISSION_ITEM"),
 ];
 
 /// Calls `$m!(Type)` for every message type here (for tests that cover them all).
@@ -2601,5 +3116,13 @@ macro_rules! for_each_message {
         $m!($crate::messages::HomePosition);
         $m!($crate::messages::AutopilotVersion);
         $m!($crate::messages::Statustext);
+        $m!($crate::messages::GpsRawInt);
+        $m!($crate::messages::Altitude);
+        $m!($crate::messages::VfrHud);
+        $m!($crate::messages::NamedValueFloat);
+        $m!($crate::messages::SetMode);
+        $m!($crate::messages::MessageInterval);
+        $m!($crate::messages::MissionRequest);
+        $m!($crate::messages::MissionItem);
     };
 }
