@@ -1,72 +1,61 @@
 //! The autopilot: everything the firmware does between receiving a frame and sending one,
-//! with no I/O and no clock (docs/architecture.md §2). The executive hands it each decoded frame with the
-//! monotonic time and, once per tick, asks it to run the tick; whatever it answers goes into
-//! the link's [`Outbox`].
+//! with no I/O and no clock (docs/architecture.md §2). The executive hands it each decoded
+//! frame with the link it came on and, once per tick, runs the tick; whatever it answers goes
+//! into that link's [`Outbox`]. Its clock is the tick's: simulator time in lockstep, the
+//! monotonic clock in real time; a frame between two ticks is stamped with the last tick's
+//! time.
 //!
-//! - Vehicle state: ODOMETRY (frame LOCAL_NED, velocity in LOCAL_NED) is the state the
-//!   controller reads; HIL_SENSOR is the lockstep tick (its `time_usec` is simulator time);
-//!   HIL_GPS and HIL_STATE_QUATERNION are accepted (ground truth for logs and ground stations,
-//!   too coarse for DFL — docs/architecture.md §3.5).
-//! - Obstacles: the fence (mission protocol) and OBSTACLE_DISTANCE_3D ([`crate::obstacles`]).
-//! - Parameters: PARAM_SET / PARAM_REQUEST_READ / PARAM_REQUEST_LIST ([`crate::params`]).
-//! - Commands: ARM_DISARM (400), DO_SET_MODE (176), REQUEST_MESSAGE (512) for
-//!   AUTOPILOT_VERSION and HOME_POSITION, SET_MESSAGE_INTERVAL (511, acknowledged); every
-//!   command is acknowledged to the ids it came from; unknown ones with UNSUPPORTED.
-//! - The tick: commander, reference, controller, mixer; then the tick's diagnostics
-//!   (DEBUG_FLOAT_ARRAY, [`cbfly_link::diag`]) and HIL_ACTUATOR_CONTROLS, in that order.
+//! - **Vehicle state** (simulator link only): ODOMETRY (frame LOCAL_NED) is the state the
+//!   controller reads; HIL_SENSOR is the lockstep tick; HIL_GPS and HIL_STATE_QUATERNION are
+//!   accepted and ignored (too coarse for DFL, docs/architecture.md §3.5). Client links never
+//!   carry simulator frames either way.
+//! - **Obstacles**: the fence (mission protocol, any link) and OBSTACLE_DISTANCE_3D (simulator
+//!   link) ([`crate::obstacles`]).
+//! - **Parameters** ([`crate::params`]), **commands** ([`crate::commands`]), **offboard
+//!   setpoints** ([`crate::offboard`]), **telemetry** ([`crate::telemetry`],
+//!   [`crate::streams`]) and **events** ([`crate::events`]).
+//! - **The tick**, in a fixed order: obstacles expire; the commander (failsafes, take-off
+//!   done, landing); the reference (the on-board one through the governor in Mission, the
+//!   guidance of [`crate::guidance`] in the other modes); the controller (barrier filter, DFL
+//!   or attitude loop, mixer); the land detector; diagnostics (DEBUG_FLOAT_ARRAY) and
+//!   HIL_ACTUATOR_CONTROLS. The barrier filter acts in every mode.
 
 use core::fmt::Write;
 
-use cbfly_core::reference::hold::Hold;
-use cbfly_core::reference::{Reference, ReferenceSample};
+use cbfly_core::reference::ReferenceSample;
 use cbfly_core::vehicle::heading_rad;
+use cbfly_link::consts::mav_severity as severity;
 use cbfly_link::diag::TickDiagnostics;
 use cbfly_link::geo::LocalFrame;
 use cbfly_link::messages::{
-    AutopilotVersion, CommandAck, CommandLong, DebugFloatArray, Heartbeat, HilActuatorControls,
-    HilSensor, HomePosition, MissionClearAll, MissionCount, MissionItemInt, MissionRequestInt,
-    MissionRequestList, ObstacleDistance3d, Odometry, ParamRequestList, ParamRequestRead, ParamSet,
-    ParamValue, Statustext,
+    CommandInt, CommandLong, DebugFloatArray, Heartbeat, HilActuatorControls, HilSensor,
+    MissionClearAll, MissionCount, MissionItemInt, MissionRequestInt, MissionRequestList,
+    ObstacleDistance3d, Odometry, ParamRequestList, ParamRequestRead, ParamSet, Ping, SetMode,
+    SetPositionTargetLocalNed, Timesync,
 };
 use cbfly_link::{Frame, Message};
+
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
-use crate::commander::{Commander, Mode};
+use crate::commander::{Commander, Event, LossAction, Mode, TickInputs, SETPOINT_FRESH_US};
+use crate::events::{Cursor, EventLog};
 use crate::flight::{
-    onboard_reference, BodyState, ConfigError, Flight, OnboardReference, TickOutput,
+    onboard_reference, BodyState, ConfigError, Flight, GuidedBounds, OnboardReference,
+    ReferenceBounds, TickOutput,
 };
+use crate::guidance::{Guidance, Limits, Target, YawTarget};
 use crate::mission::{FenceServer, Peer};
 use crate::obstacles::{Clearance, Obstacles, FRAME_LOCAL_NED};
 use crate::outbox::{Outbox, SYSTEM_ID};
-use crate::params::{self, Id, Params};
+use crate::params::{Id, Params};
+use crate::streams::{LinkKind, StreamTable};
+use crate::telemetry::Snapshot;
 
-/// MAV_RESULT values.
-pub mod mav_result {
-    /// Accepted.
-    pub const ACCEPTED: u8 = 0;
-    /// Temporarily rejected.
-    pub const TEMPORARILY_REJECTED: u8 = 1;
-    /// Denied.
-    pub const DENIED: u8 = 2;
-    /// Unsupported.
-    pub const UNSUPPORTED: u8 = 3;
-}
-
-/// MAV_SEVERITY values.
-pub mod severity {
-    /// Error.
-    pub const ERROR: u8 = 3;
-    /// Warning.
-    pub const WARNING: u8 = 4;
-    /// Info.
-    pub const INFO: u8 = 6;
-}
-
-/// The latest vehicle state and when it came.
+/// The latest vehicle state and when it came (monotonic clock, for state loss).
 #[derive(Debug, Clone, Copy)]
-struct StateSample {
-    body: BodyState,
-    received_mono_us: u64,
+pub(crate) struct StateSample {
+    pub(crate) body: BodyState,
+    pub(crate) received_mono_us: u64,
 }
 
 /// Counters a test or a summary reads.
@@ -80,73 +69,177 @@ pub struct AutopilotStats {
     pub bad_obstacles: u32,
     /// State-loss failsafes.
     pub state_losses: u32,
+    /// Offboard setpoints refused (bad frame or values).
+    pub bad_setpoints: u32,
+    /// Simulator frames that came on a client link (dropped).
+    pub foreign_frames: u32,
 }
 
-/// The in-flight safety events reported as STATUSTEXT (docs/safety.md): each on its rising
-/// edge, at most once per [`EVENT_INTERVAL_US`] per kind.
-#[derive(Debug, Clone, Copy, Default)]
-struct Events {
-    governor_flags: u8,
-    envelope_left: bool,
-    last_sent_us: [Option<u64>; 3],
-}
-
-/// The shortest interval between two STATUSTEXTs of one event kind \[µs\].
+/// The shortest interval between two STATUSTEXTs of one in-flight event kind \[µs\].
 pub const EVENT_INTERVAL_US: u64 = 1_000_000;
 
-impl Events {
-    fn note(&mut self, now_us: u64, d: &TickDiagnostics, approach_m_s: f32, out: &mut Outbox) {
+/// Rising-edge detection of the in-flight safety events (docs/safety.md).
+#[derive(Debug, Clone, Copy, Default)]
+struct FlightEvents {
+    governor_flags: u8,
+    envelope_left: bool,
+    filter_active: bool,
+    stalled: bool,
+    stall_s: f32,
+    last_sent_us: [Option<u64>; 5],
+}
+
+impl FlightEvents {
+    fn send(&mut self, kind: usize, now_us: u64, log: &mut EventLog, sev: u8, msg: &str) {
+        let last = &mut self.last_sent_us[kind];
+        if last.is_none_or(|t| now_us.saturating_sub(t) >= EVENT_INTERVAL_US) {
+            *last = Some(now_us);
+            log.push(sev, msg);
+        }
+    }
+
+    /// Notes the tick's diagnostics at `now_us`; `approach_m_s` is the certified approach
+    /// speed, `tracking_error_m` and `speed_m_s` the vehicle's, `dt_s` the tick.
+    #[allow(clippy::too_many_arguments)]
+    fn note(
+        &mut self,
+        now_us: u64,
+        d: &TickDiagnostics,
+        approach_m_s: f32,
+        tracking_error_m: f32,
+        speed_m_s: f32,
+        dt_s: f32,
+        log: &mut EventLog,
+    ) {
         use cbfly_core::reference::governor::GovernorFlags as G;
         let flags = G::from_bits(d.governor_flags);
         let before = G::from_bits(self.governor_flags);
-        let mut send = |kind: usize, sev: u8, msg: &str, last: &mut [Option<u64>; 3]| {
-            if last[kind].is_none_or(|t| now_us.saturating_sub(t) >= EVENT_INTERVAL_US) {
-                last[kind] = Some(now_us);
-                statustext(out, sev, msg);
-            }
-        };
+        let mut s: heapless::String<50> = heapless::String::new();
         if d.envelope_left && !self.envelope_left {
-            send(
+            self.send(
                 0,
+                now_us,
+                log,
                 severity::WARNING,
                 "envelope left: reference held",
-                &mut self.last_sent_us,
             );
         }
         if flags.contains(G::APPROACH_LIMITED) && !before.contains(G::APPROACH_LIMITED) {
-            let mut s: heapless::String<50> = heapless::String::new();
             let _ = write!(s, "governor: approach limited to {approach_m_s:.2} m/s");
-            send(1, severity::INFO, &s, &mut self.last_sent_us);
+            self.send(1, now_us, log, severity::INFO, &s);
         }
         if flags.contains(G::TRACKING_LAG) && !before.contains(G::TRACKING_LAG) {
-            send(
+            self.send(
                 2,
+                now_us,
+                log,
                 severity::INFO,
                 "governor: reference waits for the vehicle",
-                &mut self.last_sent_us,
             );
+        }
+        if d.filter_active != self.filter_active {
+            s.clear();
+            if d.filter_active {
+                let _ = write!(s, "barrier engaged: obstacle {}", d.active_obstacle);
+            } else {
+                let _ = write!(s, "barrier released");
+            }
+            self.send(3, now_us, log, severity::INFO, &s);
+        }
+        // A stall (Theorem 1's attractor set): held by the filter, not moving, away from the
+        // reference, for 2 s.
+        if d.filter_active && speed_m_s < 0.1 && tracking_error_m > 0.5 {
+            self.stall_s += dt_s;
+        } else {
+            self.stall_s = 0.0;
+            self.stalled = false;
+        }
+        if self.stall_s >= 2.0 && !self.stalled {
+            self.stalled = true;
+            s.clear();
+            let _ = write!(
+                s,
+                "stall at obstacle {}: {:.1} m from setpoint",
+                d.active_obstacle, tracking_error_m
+            );
+            self.send(4, now_us, log, severity::WARNING, &s);
         }
         self.governor_flags = d.governor_flags;
         self.envelope_left = d.envelope_left;
+        self.filter_active = d.filter_active;
+    }
+}
+
+/// The land detector: the vehicle is down once it has been slow with little thrust for
+/// [`LAND_TIME_S`]; it has left the ground once it is [`LIFTOFF_M`] above where it stood or
+/// moving.
+#[derive(Debug, Clone, Copy, Default)]
+struct LandDetector {
+    ground_z_m: f32,
+    slow_s: f32,
+}
+
+/// How long the vehicle must be slow with low thrust to count as landed \[s\].
+pub const LAND_TIME_S: f32 = 0.5;
+/// The height above its ground at which a vehicle counts as airborne \[m\].
+pub const LIFTOFF_M: f32 = 0.3;
+
+impl LandDetector {
+    fn on_ground(&mut self, landed: bool, s: &BodyState, thrust_ratio: f32, dt_s: f32) -> bool {
+        let speed = s.vel_ned_m_s.norm();
+        if landed {
+            self.slow_s = 0.0;
+            return self.ground_z_m - s.pos_ned_m.z < LIFTOFF_M && speed < 0.5;
+        }
+        let low_thrust = !thrust_ratio.is_finite() || thrust_ratio < 0.7;
+        if speed < 0.25 && low_thrust {
+            self.slow_s += dt_s;
+        } else {
+            self.slow_s = 0.0;
+        }
+        if self.slow_s >= LAND_TIME_S {
+            self.ground_z_m = s.pos_ned_m.z;
+            true
+        } else {
+            false
+        }
     }
 }
 
 /// The autopilot.
 pub struct Autopilot {
-    params: Params,
-    commander: Commander,
+    pub(crate) params: Params,
+    pub(crate) commander: Commander,
     flight: Option<Flight>,
     reference: Option<OnboardReference>,
-    hold: Option<Hold<f32>>,
+    guidance: Option<Guidance>,
+    /// The offboard target last received, and when (firmware time).
+    pub(crate) offboard: Option<(Target, YawTarget)>,
+    pub(crate) last_setpoint_us: Option<u64>,
+    applied_mode: Option<Mode>,
+    takeoff_z_m: f32,
+    takeoff_reached: bool,
+    on_ground: bool,
+    land: LandDetector,
     engaged_at_us: u64,
-    last_tick_us: Option<u64>,
-    state: Option<StateSample>,
-    obstacles: Obstacles,
-    fence: FenceServer,
-    frame: LocalFrame,
-    stats: AutopilotStats,
+    pub(crate) last_tick_us: Option<u64>,
+    pub(crate) state: Option<StateSample>,
+    pub(crate) obstacles: Obstacles,
+    pub(crate) fence: FenceServer,
+    pub(crate) frame: LocalFrame,
+    pub(crate) home_ned_m: Option<Vector3<f32>>,
+    pub(crate) stats: AutopilotStats,
     tick_due: Option<u64>,
-    events: Events,
+    flight_events: FlightEvents,
+    pub(crate) log: EventLog,
+    pub(crate) streams: [StreamTable; 3],
+    cursors: [Cursor; 3],
+    last_reference: Option<ReferenceSample<f32>>,
+    last_diag: Option<TickDiagnostics>,
+    pub(crate) prearm_ok: bool,
+    pub(crate) prearm_dirty: bool,
+    /// Unix time minus the monotonic clock \[µs\], when the host knows it.
+    pub unix_offset_us: Option<u64>,
 }
 
 impl Default for Autopilot {
@@ -155,30 +248,14 @@ impl Default for Autopilot {
     }
 }
 
-fn text(msg: &str) -> [u8; 50] {
-    let mut t = [0u8; 50];
-    let b = msg.as_bytes();
-    let n = b.len().min(50);
-    t[..n].copy_from_slice(&b[..n]);
-    t
-}
-
-fn statustext(out: &mut Outbox, sev: u8, msg: &str) {
-    out.push(&Statustext {
-        severity: sev,
-        text: text(msg),
-        ..Default::default()
-    });
-}
-
-fn peer(frame: &Frame) -> Peer {
+pub(crate) fn peer(frame: &Frame) -> Peer {
     Peer {
         system_id: frame.header.system_id,
         component_id: frame.header.component_id,
     }
 }
 
-fn for_us(target_system: u8) -> bool {
+pub(crate) fn for_us(target_system: u8) -> bool {
     target_system == 0 || target_system == SYSTEM_ID
 }
 
@@ -217,22 +294,45 @@ pub fn body_from_odometry(o: &Odometry) -> Option<BodyState> {
     })
 }
 
-/// The flight controller and the on-board reference from the parameters, engaged at `body`,
-/// with its filter certified over the obstacle classes `classes` (docs/math.md §18): the
-/// pre-arm check (built and dropped) and the engage at the first armed tick.
-fn build_flight(
+/// The guided modes' reference bounds from the parameters.
+pub fn guided_bounds(p: &Params) -> GuidedBounds {
+    let speed = p
+        .get(Id::MPC_XY_VEL_MAX)
+        .max(p.get(Id::MPC_Z_VEL_MAX_UP))
+        .max(p.get(Id::MPC_Z_VEL_MAX_DN));
+    GuidedBounds {
+        max_speed_m_s: speed,
+        max_accel_m_s2: p.get(Id::MPC_ACC_HOR).max(p.get(Id::MPC_ACC_Z)),
+    }
+}
+
+/// The flight controller, and the on-board reference for Mission, built from the parameters
+/// and engaged at `body`, with its filter certified over the obstacle classes `classes`
+/// (docs/math.md §18) for the mode's reference: what the pre-arm check builds and drops.
+pub(crate) fn build_flight(
     p: &Params,
     body: &BodyState,
     classes: &[(f32, f32)],
+    mission: bool,
 ) -> Result<(Flight, OnboardReference), ConfigError> {
     let reference = onboard_reference(p)?;
-    let mut flight = Flight::new(p, body, &reference)?;
-    flight.certify(classes, &reference, 1.0 / p.get(Id::COM_RATE_HZ))?;
+    let guided = guided_bounds(p);
+    let bounds: &dyn ReferenceBounds = if mission { &reference } else { &guided };
+    let mut flight = Flight::new(p, body, bounds)?;
+    flight.certify(classes, bounds, 1.0 / p.get(Id::COM_RATE_HZ))?;
     Ok((flight, reference))
 }
 
+fn link_index(link: LinkKind) -> usize {
+    match link {
+        LinkKind::Sim => 0,
+        LinkKind::Api => 1,
+        LinkKind::Gcs => 2,
+    }
+}
+
 impl Autopilot {
-    /// At boot: default parameters, disarmed, Hold, home at PX4 SITL's.
+    /// At boot: default parameters, disarmed, Hold, on the ground; home at PX4 SITL's.
     pub fn new() -> Self {
         let frame = LocalFrame::new(LocalFrame::PX4_SITL_HOME).expect("the default home is valid");
         let mut ap = Self {
@@ -240,16 +340,36 @@ impl Autopilot {
             commander: Commander::default(),
             flight: None,
             reference: None,
-            hold: None,
+            guidance: None,
+            offboard: None,
+            last_setpoint_us: None,
+            applied_mode: None,
+            takeoff_z_m: 0.0,
+            takeoff_reached: false,
+            on_ground: true,
+            land: LandDetector::default(),
             engaged_at_us: 0,
             last_tick_us: None,
             state: None,
             obstacles: Obstacles::default(),
             fence: FenceServer::new(frame),
             frame,
+            home_ned_m: None,
             stats: AutopilotStats::default(),
             tick_due: None,
-            events: Events::default(),
+            flight_events: FlightEvents::default(),
+            log: EventLog::default(),
+            streams: [
+                StreamTable::new(LinkKind::Sim),
+                StreamTable::new(LinkKind::Api),
+                StreamTable::new(LinkKind::Gcs),
+            ],
+            cursors: [Cursor::default(); 3],
+            last_reference: None,
+            last_diag: None,
+            prearm_ok: false,
+            prearm_dirty: true,
+            unix_offset_us: None,
         };
         ap.apply_clearance();
         ap
@@ -258,13 +378,6 @@ impl Autopilot {
     /// The parameters.
     pub fn params(&self) -> &Params {
         &self.params
-    }
-
-    /// Sets a parameter at start-up (the `--param` option), as PARAM_SET would.
-    pub fn set_param(&mut self, index: usize, value: f32) -> Result<(), params::SetError> {
-        self.params.set(index, value)?;
-        self.apply_clearance();
-        Ok(())
     }
 
     /// The commander's state.
@@ -287,7 +400,17 @@ impl Autopilot {
         self.tick_due.take()
     }
 
-    fn apply_clearance(&mut self) {
+    /// The firmware's clock: the last tick's time \[µs\].
+    pub fn now_us(&self) -> u64 {
+        self.last_tick_us.unwrap_or(0)
+    }
+
+    /// Logs an event for every link.
+    pub(crate) fn event(&mut self, sev: u8, msg: &str) {
+        self.log.push(sev, msg);
+    }
+
+    pub(crate) fn apply_clearance(&mut self) {
         let p = &self.params;
         self.obstacles.set_clearance(Clearance {
             delta_m2: p.get(Id::CBF_DELTA),
@@ -295,6 +418,7 @@ impl Autopilot {
             fence_margin_m: p.get(Id::CBF_FENCE_MRG),
             fence_margin1_m: p.get(Id::CBF_FENCE_MRG1),
         });
+        self.prearm_dirty = true;
     }
 
     /// The state-loss timeout \[µs\].
@@ -304,7 +428,7 @@ impl Autopilot {
 
     /// Checks state freshness at monotonic time `now_us`; triggers the failsafe once when the
     /// state is older than `COM_STATE_LOSS`. Returns whether it triggered now.
-    pub fn check_state_loss(&mut self, now_us: u64, out: &mut Outbox) -> bool {
+    pub fn check_state_loss(&mut self, now_us: u64) -> bool {
         let Some(s) = self.state else { return false };
         if self.commander.state_lost
             || now_us.saturating_sub(s.received_mono_us) <= self.state_loss_us()
@@ -313,12 +437,14 @@ impl Autopilot {
         }
         self.commander.state_loss();
         self.flight = None;
+        self.guidance = None;
         self.state = None;
         self.last_tick_us = None;
+        self.last_diag = None;
+        self.last_reference = None;
         self.obstacles.clear_sensed();
         self.stats.state_losses += 1;
-        statustext(
-            out,
+        self.event(
             severity::ERROR,
             "state lost: motors stopped, waiting for a simulator",
         );
@@ -327,20 +453,67 @@ impl Autopilot {
 
     /// HEARTBEAT.
     pub fn heartbeat(&self, out: &mut Outbox) {
+        use cbfly_link::consts::{mav_autopilot, mav_type};
         out.push(&Heartbeat {
             custom_mode: self.commander.mode.custom_mode(),
-            type_: 2,
-            autopilot: 12,
+            type_: mav_type::QUADROTOR,
+            autopilot: mav_autopilot::PX4,
             base_mode: self.commander.base_mode(),
             system_status: self.commander.system_status(),
             mavlink_version: 3,
         });
     }
 
-    /// Handles one frame received at monotonic time `now_us`; replies go to `out`.
-    pub fn handle(&mut self, frame: &Frame, now_us: u64, out: &mut Outbox) {
+    /// The telemetry snapshot now.
+    pub(crate) fn snapshot(&self) -> Snapshot<'_> {
+        let now_us = self.now_us();
+        Snapshot {
+            now_us,
+            unix_time_us: self.unix_offset_us.map(|o| o + now_us),
+            state: self.state.as_ref().map(|s| &s.body),
+            frame: &self.frame,
+            home_ned_m: self.home_ned_m,
+            commander: &self.commander,
+            reference: self
+                .last_reference
+                .as_ref()
+                .filter(|_| self.flight.is_some()),
+            diag: self.last_diag.as_ref().filter(|_| self.flight.is_some()),
+            prearm_ok: self.prearm_ok,
+        }
+    }
+
+    /// Sends `link`'s due streams (on the firmware's clock) to `out`.
+    pub fn stream(&mut self, link: LinkKind, out: &mut Outbox) {
+        let now = self.now_us();
+        let mut table = self.streams[link_index(link)].clone();
+        let snap = self.snapshot();
+        table.due(now, |s| {
+            snap.emit(s, out);
+        });
+        self.streams[link_index(link)] = table;
+    }
+
+    /// Sends the events `link` has not sent yet.
+    pub fn drain_events(&mut self, link: LinkKind, out: &mut Outbox) {
+        let cursor = &mut self.cursors[link_index(link)];
+        self.log.drain(cursor, |m| out.push(m));
+    }
+
+    /// Handles one frame that came on `link` at monotonic time `mono_us`; replies go to `out`.
+    pub fn handle(&mut self, frame: &Frame, link: LinkKind, mono_us: u64, out: &mut Outbox) {
+        let sim_only = matches!(
+            frame.message_id,
+            Odometry::ID | HilSensor::ID | ObstacleDistance3d::ID
+        ) || frame.message_id == cbfly_link::messages::HilGps::ID
+            || frame.message_id == cbfly_link::messages::HilStateQuaternion::ID;
+        if sim_only && link.is_client() {
+            self.stats.foreign_frames += 1;
+            return;
+        }
+        let now_us = self.now_us();
         match frame.message_id {
-            Odometry::ID => self.on_odometry(frame, now_us),
+            Odometry::ID => self.on_odometry(frame, mono_us),
             HilSensor::ID => {
                 if let Some(m) = frame.decode::<HilSensor>() {
                     if m.id == 0 {
@@ -349,49 +522,83 @@ impl Autopilot {
                 }
             }
             ObstacleDistance3d::ID => {
-                // Stamped on the tick clock (simulator time in lockstep), the clock the
-                // tick expires reports against.
+                // Stamped on the tick clock, the clock the tick expires reports against.
                 if let Some(m) = frame.decode::<ObstacleDistance3d>() {
                     let c = Vector3::new(m.x, m.y, m.z);
-                    if self
-                        .obstacles
-                        .report(m.obstacle_id, m.frame, c, self.last_tick_us.unwrap_or(0))
-                        .is_err()
-                    {
-                        self.stats.bad_obstacles += 1;
+                    match self.obstacles.report(m.obstacle_id, m.frame, c, now_us) {
+                        Ok(()) => self.prearm_dirty = true,
+                        Err(e) => {
+                            self.stats.bad_obstacles += 1;
+                            if e == crate::obstacles::ObstacleError::Full {
+                                self.event(severity::ERROR, "obstacle refused: table full");
+                            }
+                        }
                     }
+                }
+            }
+            SetPositionTargetLocalNed::ID => {
+                if let Some(m) = frame
+                    .decode::<SetPositionTargetLocalNed>()
+                    .filter(|m| for_us(m.target_system))
+                {
+                    self.on_setpoint(&m, now_us);
                 }
             }
             ParamSet::ID => self.on_param_set(frame, out),
             ParamRequestRead::ID => {
                 if let Some(m) = frame.decode::<ParamRequestRead>() {
-                    if for_us(m.target_system) {
-                        let index = if m.param_index >= 0 {
-                            Some(m.param_index as usize).filter(|&i| i < params::COUNT)
-                        } else {
-                            Params::index_of(&m.param_id)
-                        };
-                        if let Some(i) = index {
-                            self.param_value(i, out);
-                        }
-                    }
+                    self.on_param_read(&m, out);
                 }
             }
-            #[allow(clippy::collapsible_match)]
             ParamRequestList::ID => {
-                if frame
-                    .decode::<ParamRequestList>()
-                    .is_some_and(|m| for_us(m.target_system))
-                {
-                    for i in 0..params::COUNT {
-                        self.param_value(i, out);
+                if let Some(m) = frame.decode::<ParamRequestList>() {
+                    if for_us(m.target_system) {
+                        self.param_list(out);
                     }
                 }
             }
             CommandLong::ID => {
                 if let Some(m) = frame.decode::<CommandLong>() {
                     if for_us(m.target_system) {
-                        self.on_command(&m, peer(frame), out);
+                        let c = crate::commands::Command::from_long(&m);
+                        self.on_command(&c, link, peer(frame), out);
+                    }
+                }
+            }
+            CommandInt::ID => {
+                if let Some(m) = frame.decode::<CommandInt>() {
+                    if for_us(m.target_system) {
+                        let c = crate::commands::Command::from_int(&m);
+                        self.on_command(&c, link, peer(frame), out);
+                    }
+                }
+            }
+            SetMode::ID => {
+                if let Some(m) = frame.decode::<SetMode>() {
+                    if for_us(m.target_system) {
+                        self.on_set_mode(&m);
+                    }
+                }
+            }
+            Timesync::ID => {
+                if let Some(m) = frame.decode::<Timesync>() {
+                    if m.tc1 == 0 {
+                        out.push(&Timesync {
+                            tc1: (now_us as i64) * 1000,
+                            ts1: m.ts1,
+                        });
+                    }
+                }
+            }
+            Ping::ID => {
+                if let Some(m) = frame.decode::<Ping>() {
+                    if m.target_system == 0 {
+                        out.push(&Ping {
+                            time_usec: m.time_usec,
+                            seq: m.seq,
+                            target_system: frame.header.system_id,
+                            target_component: frame.header.component_id,
+                        });
                     }
                 }
             }
@@ -400,8 +607,8 @@ impl Autopilot {
                     .decode::<MissionCount>()
                     .filter(|m| for_us(m.target_system))
                 {
-                    if let Some(c) = self.fence.on_count(&m, peer(frame), now_us, out) {
-                        self.set_fence(&c, out);
+                    if let Some(c) = self.fence.on_count(&m, peer(frame), mono_us, out) {
+                        self.set_fence(&c);
                     }
                 }
             }
@@ -410,8 +617,8 @@ impl Autopilot {
                     .decode::<MissionItemInt>()
                     .filter(|m| for_us(m.target_system))
                 {
-                    if let Some(c) = self.fence.on_item(&m, peer(frame), now_us, out) {
-                        self.set_fence(&c, out);
+                    if let Some(c) = self.fence.on_item(&m, peer(frame), mono_us, out) {
+                        self.set_fence(&c);
                     }
                 }
             }
@@ -421,7 +628,7 @@ impl Autopilot {
                     .filter(|m| for_us(m.target_system))
                 {
                     if let Some(c) = self.fence.on_clear(m.mission_type, peer(frame), out) {
-                        self.set_fence(&c, out);
+                        self.set_fence(&c);
                     }
                 }
             }
@@ -445,26 +652,44 @@ impl Autopilot {
         }
     }
 
-    /// Time-driven protocol work (mission retries) at monotonic `now_us`.
+    /// Time-driven protocol work at monotonic `now_us`: mission retries, state loss, and the
+    /// pre-arm check when the configuration changed.
     pub fn poll(&mut self, now_us: u64, out: &mut Outbox) {
         self.fence.poll(now_us, out);
-    }
-
-    fn set_fence(&mut self, circles: &[(Vector3<f32>, f32)], out: &mut Outbox) {
-        if self.obstacles.set_fence(circles).is_err() {
-            statustext(out, severity::ERROR, "fence refused: obstacle table full");
+        self.check_state_loss(now_us);
+        if self.prearm_dirty {
+            self.prearm_dirty = false;
+            self.prearm_ok = self.state.is_some() && self.check_configuration().is_ok();
         }
     }
 
-    fn on_odometry(&mut self, frame: &Frame, now_us: u64) {
+    fn set_fence(&mut self, circles: &[(Vector3<f32>, f32)]) {
+        if self.obstacles.set_fence(circles).is_err() {
+            self.event(severity::ERROR, "fence refused: obstacle table full");
+        } else {
+            let mut s: heapless::String<50> = heapless::String::new();
+            let _ = write!(s, "fence: {} circle(s) active", circles.len());
+            self.event(severity::INFO, &s);
+        }
+        self.prearm_dirty = true;
+    }
+
+    fn on_odometry(&mut self, frame: &Frame, mono_us: u64) {
         let Some(m) = frame.decode::<Odometry>() else {
             return;
         };
         match body_from_odometry(&m) {
             Some(body) => {
+                if self.state.is_none() {
+                    self.prearm_dirty = true;
+                    if self.home_ned_m.is_none() {
+                        self.home_ned_m = Some(body.pos_ned_m);
+                        self.land.ground_z_m = body.pos_ned_m.z;
+                    }
+                }
                 self.state = Some(StateSample {
                     body,
-                    received_mono_us: now_us,
+                    received_mono_us: mono_us,
                 });
                 self.commander.state_lost = false;
             }
@@ -472,188 +697,286 @@ impl Autopilot {
         }
     }
 
-    fn param_value(&self, index: usize, out: &mut Outbox) {
-        out.push(&ParamValue {
-            param_value: self.params.at(index).unwrap_or(f32::NAN),
-            param_count: params::COUNT as u16,
-            param_index: index as u16,
-            param_id: params::param_id(index),
-            param_type: 9,
+    fn on_setpoint(&mut self, m: &SetPositionTargetLocalNed, now_us: u64) {
+        let (pos, yaw) = self.state.map_or((Vector3::zeros(), 0.0), |s| {
+            (
+                s.body.pos_ned_m,
+                heading_rad(&s.body.rotation().into_inner()),
+            )
         });
-    }
-
-    fn on_param_set(&mut self, frame: &Frame, out: &mut Outbox) {
-        let Some(m) = frame.decode::<ParamSet>() else {
-            return;
-        };
-        if !for_us(m.target_system) {
-            return;
-        }
-        let Some(index) = Params::index_of(&m.param_id) else {
-            let mut s: heapless::String<50> = heapless::String::new();
-            let end = m.param_id.iter().position(|&b| b == 0).unwrap_or(16);
-            let name = core::str::from_utf8(&m.param_id[..end]).unwrap_or("?");
-            let _ = write!(s, "PARAM_SET {name}: unknown parameter");
-            statustext(out, severity::WARNING, &s);
-            return;
-        };
-        let before = self.params.at(index);
-        match self.set_param(index, m.param_value) {
-            Err(e) => {
-                let d = &params::DEFS[index];
-                let mut s: heapless::String<50> = heapless::String::new();
-                let _ = write!(
-                    s,
-                    "PARAM_SET {}: {} [{}, {}]",
-                    d.name,
-                    e.reason(),
-                    d.min,
-                    d.max
-                );
-                statustext(out, severity::WARNING, &s);
-            }
-            // A flight parameter that changed: the combination must still be certifiable
-            // (docs/math.md §18). A combination that is merely incomplete is left to the
-            // pre-arm check, so that a client may set parameters in any order.
-            Ok(()) if params::affects_flight(index) && before != Some(m.param_value) => {
-                if let Err(e) = self.check_configuration() {
-                    if e.is_certification() {
-                        if let Some(old) = before {
-                            let _ = self.set_param(index, old);
-                        }
-                        let mut s: heapless::String<50> = heapless::String::new();
-                        let _ = write!(s, "param refused: {e}");
-                        statustext(out, severity::WARNING, &s);
+        match crate::offboard::decode(m, &pos, yaw) {
+            Ok(t) => {
+                self.offboard = Some(t);
+                self.last_setpoint_us = Some(now_us);
+                if self.commander.mode == Mode::Offboard {
+                    if let Some(g) = self.guidance.as_mut() {
+                        g.set_target(t.0, t.1);
                     }
                 }
             }
-            Ok(()) => {}
+            Err(e) => {
+                self.stats.bad_setpoints += 1;
+                let mut s: heapless::String<50> = heapless::String::new();
+                let _ = write!(s, "setpoint refused: {e}");
+                // At most one a second: a client streams its setpoints at 20 Hz.
+                self.flight_events
+                    .send(4, now_us, &mut self.log, severity::WARNING, &s);
+            }
         }
-        // Echo the value now held, accepted or not (as PX4 does).
-        self.param_value(index, out);
     }
 
-    fn ack(out: &mut Outbox, command: u16, result: u8, to: Peer) {
-        out.push(&CommandAck {
-            command,
-            result,
-            target_system: to.system_id,
-            target_component: to.component_id,
-            ..Default::default()
-        });
+    fn on_set_mode(&mut self, m: &SetMode) {
+        let main = ((m.custom_mode >> 16) & 0xFF) as u8;
+        let sub = ((m.custom_mode >> 24) & 0xFF) as u8;
+        if let Some(mode) = Mode::from_px4(main, sub) {
+            let _ = self.request_mode(mode);
+        }
     }
 
-    fn config_error(out: &mut Outbox, what: &str, e: &ConfigError) {
+    /// Whether the offboard stream is live now.
+    pub(crate) fn setpoints_live(&self) -> bool {
+        self.last_setpoint_us
+            .is_some_and(|t| self.now_us().saturating_sub(t) <= SETPOINT_FRESH_US)
+    }
+
+    /// Changes mode, reporting the change or the refusal as an event.
+    pub(crate) fn request_mode(
+        &mut self,
+        mode: Mode,
+    ) -> Result<(), crate::commander::CommandError> {
+        let before = self.commander.mode;
+        let live = self.setpoints_live();
+        let r = self.commander.set_mode(mode, live);
+        let mut s: heapless::String<50> = heapless::String::new();
+        match r {
+            Ok(()) if self.commander.mode != before => {
+                let _ = write!(s, "mode: {}", self.commander.mode.name());
+                self.event(severity::INFO, &s);
+            }
+            Ok(()) => {}
+            Err(e) => {
+                let _ = write!(s, "{} refused: {e}", mode.name());
+                self.event(severity::WARNING, &s);
+            }
+        }
+        r
+    }
+
+    fn config_error(&mut self, what: &str, e: &ConfigError) {
         let mut s: heapless::String<50> = heapless::String::new();
         let _ = write!(s, "{what}: {e}");
-        statustext(out, severity::ERROR, &s);
+        self.event(severity::ERROR, &s);
     }
 
     /// Builds and certifies the flight controller from the parameters as they are now, at the
     /// vehicle's state (at rest at the origin before the first state): what arming would do.
-    fn check_configuration(&mut self) -> Result<(), ConfigError> {
+    pub(crate) fn check_configuration(&mut self) -> Result<(), ConfigError> {
+        self.check_clearances()?;
         let body = self
             .state
             .map_or(BodyState::at_rest(Vector3::zeros(), 0.0), |s| s.body);
-        build_flight(&self.params, &body, &self.obstacles.classes()).map(|_| ())
+        // Both references: the on-board one (Mission) and the guided modes'.
+        let classes = self.obstacles.classes();
+        build_flight(&self.params, &body, &classes, true)?;
+        build_flight(&self.params, &body, &classes, false).map(|_| ())
     }
 
-    fn on_command(&mut self, m: &CommandLong, from: Peer, out: &mut Outbox) {
-        const ARM_DISARM: u16 = 400;
-        const DO_SET_MODE: u16 = 176;
-        const REQUEST_MESSAGE: u16 = 512;
-        const SET_MESSAGE_INTERVAL: u16 = 511;
-        let result = match m.command {
-            ARM_DISARM => {
-                if m.param1 == 1.0 {
-                    match self.state {
-                        None => {
-                            statustext(out, severity::ERROR, "arming refused: no vehicle state");
-                            mav_result::DENIED
-                        }
-                        Some(s) => {
-                            match build_flight(&self.params, &s.body, &self.obstacles.classes()) {
-                                Ok(_) => {
-                                    self.commander.arm();
-                                    mav_result::ACCEPTED
-                                }
-                                Err(e) => {
-                                    Self::config_error(out, "arming refused", &e);
-                                    mav_result::DENIED
-                                }
-                            }
-                        }
-                    }
-                } else {
-                    self.commander.disarm();
-                    self.flight = None;
-                    mav_result::ACCEPTED
-                }
-            }
-            DO_SET_MODE => {
-                if (m.param1 as u32) & 1 == 0 {
-                    mav_result::UNSUPPORTED
-                } else {
-                    match Mode::from_px4(m.param2 as u8, m.param3 as u8) {
-                        Ok(mode) => {
-                            self.commander.set_mode(mode);
-                            mav_result::ACCEPTED
-                        }
-                        Err(true) => {
-                            statustext(
-                                out,
-                                severity::WARNING,
-                                "offboard refused: no setpoint stream",
-                            );
-                            mav_result::TEMPORARILY_REJECTED
-                        }
-                        Err(false) => mav_result::UNSUPPORTED,
-                    }
-                }
-            }
-            REQUEST_MESSAGE => match m.param1 as u32 {
-                AutopilotVersion::ID => {
-                    self.autopilot_version(out);
-                    mav_result::ACCEPTED
-                }
-                HomePosition::ID => {
-                    self.home_position(out);
-                    mav_result::ACCEPTED
-                }
-                _ => mav_result::UNSUPPORTED,
-            },
-            SET_MESSAGE_INTERVAL => mav_result::ACCEPTED,
-            _ => mav_result::UNSUPPORTED,
+    /// The clearance parameters are consistent: 0 < δ < δ₁ and the fence margins
+    /// 0 ≤ m < m₁ (else the obstacle table could not take an obstacle).
+    pub(crate) fn check_clearances(&self) -> Result<(), ConfigError> {
+        let p = &self.params;
+        if !(p.get(Id::CBF_DELTA) > 0.0) {
+            return Err(ConfigError::reason("CBF_DELTA", "must be > 0"));
+        }
+        if !(p.get(Id::CBF_DELTA) < p.get(Id::CBF_DELTA1)) {
+            return Err(ConfigError::reason("CBF_DELTA", "must be < CBF_DELTA1"));
+        }
+        if !(p.get(Id::CBF_FENCE_MRG) < p.get(Id::CBF_FENCE_MRG1)) {
+            return Err(ConfigError::reason(
+                "CBF_FENCE_MRG",
+                "must be < CBF_FENCE_MRG1",
+            ));
+        }
+        if LossAction::from_param(p.get(Id::COM_OBL_RC_ACT) as i32).is_none() {
+            return Err(ConfigError::reason(
+                "COM_OBL_RC_ACT",
+                "only 4 (land) or 5 (hold)",
+            ));
+        }
+        Ok(())
+    }
+
+    /// Arms, after the pre-arm check.
+    pub(crate) fn arm(&mut self) -> Result<(), ()> {
+        let Some(s) = self.state else {
+            self.event(severity::ERROR, "arming refused: no vehicle state");
+            return Err(());
         };
-        Self::ack(out, m.command, result, from);
+        let mission = self.commander.mode == Mode::Mission;
+        if let Err(e) = self.check_clearances().and_then(|_| {
+            build_flight(&self.params, &s.body, &self.obstacles.classes(), mission).map(|_| ())
+        }) {
+            self.config_error("arming refused", &e);
+            return Err(());
+        }
+        if self.commander.arm(true).is_err() {
+            self.event(severity::ERROR, "arming refused: state lost");
+            return Err(());
+        }
+        if self.commander.landed {
+            self.land.ground_z_m = s.body.pos_ned_m.z;
+        }
+        self.home_ned_m = Some(s.body.pos_ned_m);
+        self.event(severity::INFO, "armed");
+        Ok(())
     }
 
-    fn autopilot_version(&self, out: &mut Outbox) {
-        // MISSION_INT 4 | COMMAND_INT 8 | SET_POSITION_TARGET_LOCAL_NED 128 | MAVLINK2 8192 |
-        // MISSION_FENCE 16384 | PARAM_ENCODE_C_CAST 131072 (MAVLink common.xml, MAV_PROTOCOL_CAPABILITY).
-        out.push(&AutopilotVersion {
-            capabilities: 4 | 8 | 128 | 8192 | 16384 | 131072,
-            flight_sw_version: 0x0001_00FF,
-            uid: 0xCBF1,
-            ..Default::default()
-        });
+    /// Disarms (in the air only when `force`d).
+    pub(crate) fn disarm(&mut self, force: bool) -> Result<(), ()> {
+        let was = self.commander.armed;
+        match self.commander.disarm(force) {
+            Ok(()) => {
+                self.flight = None;
+                self.guidance = None;
+                if was {
+                    self.event(severity::INFO, "disarmed");
+                }
+                Ok(())
+            }
+            Err(e) => {
+                let mut s: heapless::String<50> = heapless::String::new();
+                let _ = write!(s, "disarm refused: {e}");
+                self.event(severity::WARNING, &s);
+                Err(())
+            }
+        }
     }
 
-    fn home_position(&self, out: &mut Outbox) {
-        let h = self.frame.home();
-        out.push(&HomePosition {
-            latitude: cbfly_link::geo::deg_to_e7(h.lat_deg),
-            longitude: cbfly_link::geo::deg_to_e7(h.lon_deg),
-            altitude: (h.alt_m * 1000.0) as i32,
-            q: [1.0, 0.0, 0.0, 0.0],
-            ..Default::default()
-        });
+    /// NAV_TAKEOFF to `alt_amsl_m` (None: `MIS_TAKEOFF_ALT` above the ground).
+    pub(crate) fn takeoff(&mut self, alt_amsl_m: Option<f32>) -> Result<(), ()> {
+        let Some(s) = self.state else {
+            self.event(severity::WARNING, "Takeoff refused: no vehicle state");
+            return Err(());
+        };
+        let z = match alt_amsl_m {
+            Some(a) => self.frame.home().alt_m as f32 - a,
+            None => s.body.pos_ned_m.z - self.params.get(Id::MIS_TAKEOFF_ALT),
+        };
+        if !(z < s.body.pos_ned_m.z) {
+            self.event(severity::WARNING, "Takeoff refused: altitude below vehicle");
+            return Err(());
+        }
+        self.request_mode(Mode::Takeoff).map_err(|_| ())?;
+        self.takeoff_z_m = z;
+        self.takeoff_reached = false;
+        self.applied_mode = None;
+        Ok(())
+    }
+
+    /// The mode's guidance target.
+    fn apply_mode_target(&mut self, s: &BodyState) {
+        let Some(g) = self.guidance.as_mut() else {
+            return;
+        };
+        let p = &self.params;
+        match self.commander.mode {
+            Mode::Hold => g.set_target(Target::Brake, YawTarget::Keep),
+            Mode::Takeoff => {
+                let c = g.carrot_pos_ned_m();
+                g.set_target(
+                    Target::Position {
+                        pos_ned_m: Vector3::new(c.x, c.y, self.takeoff_z_m),
+                        vel_ned_m_s: Vector3::zeros(),
+                    },
+                    YawTarget::Keep,
+                );
+            }
+            Mode::Land => g.set_target(
+                Target::Velocity(Vector3::new(0.0, 0.0, p.get(Id::MPC_LAND_SPEED))),
+                YawTarget::Keep,
+            ),
+            Mode::Offboard => {
+                let (t, y) = self.offboard.unwrap_or((Target::Brake, YawTarget::Keep));
+                g.set_target(t, y);
+            }
+            Mode::Mission => {}
+        }
+        let _ = s;
+        self.applied_mode = Some(self.commander.mode);
+    }
+
+    fn guidance_limits(&self, flight: &Flight) -> Limits {
+        let p = &self.params;
+        // The guided reference is never faster than the certified approach speed.
+        let certified = flight
+            .certificate()
+            .filter(|c| c.limit != cbfly_core::barrier::CertLimit::SearchBound)
+            .map_or(f32::INFINITY, |c| c.speed_m_s);
+        Limits {
+            speed_xy_m_s: p.get(Id::MPC_XY_VEL_MAX).min(certified),
+            speed_up_m_s: p.get(Id::MPC_Z_VEL_MAX_UP).min(certified),
+            speed_down_m_s: p.get(Id::MPC_Z_VEL_MAX_DN).min(certified),
+            accel_xy_m_s2: p.get(Id::MPC_ACC_HOR),
+            accel_z_m_s2: p.get(Id::MPC_ACC_Z),
+            yaw_rate_rad_s: p.get(Id::MPC_YAWRAUTO_MAX).to_radians(),
+            slow_error_m: p.get(Id::GOV_ERR_SLOW),
+            stop_error_m: p.get(Id::GOV_ERR_STOP),
+        }
+    }
+
+    /// Builds (or rebuilds) the flight controller at the vehicle's state `s`.
+    fn engage(&mut self, s: &BodyState, time_us: u64) {
+        let mission = self.commander.mode == Mode::Mission;
+        match build_flight(&self.params, s, &self.obstacles.classes(), mission) {
+            Ok((f, r)) => {
+                let dt = 1.0 / self.params.get(Id::COM_RATE_HZ);
+                if !mission {
+                    let limits = self.guidance_limits(&f);
+                    let yaw = heading_rad(&s.rotation().into_inner());
+                    let restart = self
+                        .last_reference
+                        .filter(|_| self.guidance.is_none() && self.flight.is_some());
+                    let g = Guidance::new(
+                        limits,
+                        self.params.get(Id::MPC_SP_LAMBDA),
+                        dt,
+                        s.pos_ned_m,
+                        yaw,
+                    );
+                    match g {
+                        Ok(mut g) => {
+                            if let Some(r) = restart {
+                                let _ = g.restart(&r);
+                            }
+                            self.guidance = Some(g);
+                            self.applied_mode = None;
+                        }
+                        Err(e) => {
+                            self.config_error("disarmed", &ConfigError::param("MPC_SP_LAMBDA", e));
+                            let _ = self.commander.disarm(true);
+                            return;
+                        }
+                    }
+                } else {
+                    self.guidance = None;
+                }
+                self.flight = Some(f);
+                self.reference = Some(r);
+                self.engaged_at_us = time_us;
+            }
+            Err(e) => {
+                self.config_error("disarmed", &e);
+                let _ = self.commander.disarm(true);
+            }
+        }
+        self.commander.engage_pending = false;
     }
 
     /// Runs the tick stamped `time_us` (lockstep: the HIL_SENSOR's simulator time; real time:
-    /// the monotonic clock), sending the diagnostics and the actuator message. `link_errors`
-    /// goes into the diagnostics; `compute_us` is called right before they are encoded, to
-    /// stamp how long the tick took.
+    /// the monotonic clock), sending the diagnostics and the actuator message. The controller's
+    /// dt is the time since the last tick (clamped to [½, 4]× the nominal period), as PX4
+    /// computes it. `link_errors` goes into the diagnostics; `compute_us` is called right
+    /// before they are encoded, to stamp how long the tick took.
     #[allow(clippy::too_many_arguments)]
     pub fn tick(
         &mut self,
@@ -666,7 +989,9 @@ impl Autopilot {
     ) -> TickOutput {
         let nominal_dt = 1.0 / self.params.get(Id::COM_RATE_HZ);
         let dt_s = match self.last_tick_us {
-            Some(last) if lockstep && time_us > last => (time_us - last) as f32 * 1e-6,
+            Some(last) if time_us > last => {
+                ((time_us - last) as f32 * 1e-6).clamp(0.5 * nominal_dt, 4.0 * nominal_dt)
+            }
             _ => nominal_dt,
         };
         self.last_tick_us = Some(time_us);
@@ -674,70 +999,60 @@ impl Autopilot {
         let timeout_us = (self.params.get(Id::COM_OBS_TIMEOUT) * 1e6) as u64;
         self.obstacles.expire(time_us, timeout_us);
 
+        // 1. Commander.
+        let inputs = TickInputs {
+            now_us: time_us,
+            last_setpoint_us: self.last_setpoint_us,
+            offboard_loss_us: (self.params.get(Id::COM_OF_LOSS_T) * 1e6) as u64,
+            loss_action: LossAction::from_param(self.params.get(Id::COM_OBL_RC_ACT) as i32)
+                .unwrap_or(LossAction::Hold),
+            takeoff_reached: self.takeoff_reached,
+            on_ground: self.on_ground,
+        };
+        if let Some(e) = self.commander.on_tick(&inputs) {
+            self.on_commander_event(e);
+        }
+
         let mut output = TickOutput {
             controls: [0.0; 16],
             diag: TickDiagnostics::default(),
         };
         let mut ran = false;
-        if self.commander.armed {
-            if let Some(s) = self.state {
-                if self.commander.engage_pending || self.flight.is_none() {
-                    match build_flight(&self.params, &s.body, &self.obstacles.classes()) {
-                        Ok((f, r)) => {
-                            self.flight = Some(f);
-                            self.reference = Some(r);
-                            let rot = s.body.rotation().into_inner();
-                            self.hold = Hold::new(s.body.pos_ned_m, heading_rad(&rot)).ok();
-                            self.engaged_at_us = time_us;
-                        }
-                        Err(e) => {
-                            Self::config_error(out, "disarmed", &e);
-                            self.commander.disarm();
-                        }
-                    }
-                    self.commander.engage_pending = false;
-                }
-                if let Some(flight) = self.flight.as_mut() {
-                    let t_s = (time_us.saturating_sub(self.engaged_at_us)) as f32 * 1e-6;
-                    let (table, _) = self.obstacles.table();
-                    // The mission's reference goes through the governor; a hold does not move.
-                    let steered = match (self.commander.mode, &self.reference, &self.hold) {
-                        (Mode::Mission, Some(r), _) => {
-                            Some(flight.steer(r, &s.body.pos_ned_m, table, t_s, dt_s))
-                        }
-                        _ => None,
-                    };
-                    let r: ReferenceSample<f32> = match (&steered, &self.hold) {
-                        (Some(st), _) => st.sample,
-                        (None, Some(h)) => h.sample(t_s),
-                        _ => ReferenceSample::at_rest(s.body.pos_ned_m, 0.0),
-                    };
-                    output = flight.step(&s.body, &r, table, dt_s);
-                    let d = &mut output.diag;
-                    match &steered {
-                        Some(st) => {
-                            d.governor_scale = st.scale;
-                            d.governor_flags = st.flags.bits();
-                            d.reference_time_s = st.reference_time_s;
-                        }
-                        None => {
-                            d.governor_scale = 1.0;
-                            d.reference_time_s = t_s;
-                        }
-                    }
-                    let approach = flight
-                        .plan()
-                        .governor
-                        .map_or(f32::INFINITY, |g| g.approach_speed_m_s);
-                    self.events.note(time_us, d, approach, out);
-                    ran = true;
-                }
+        let state = self.state;
+        if let Some(s) = state.filter(|_| self.commander.flying()) {
+            if self.commander.engage_pending || self.flight.is_none() {
+                self.engage(&s.body, time_us);
             }
+            if self.applied_mode != Some(self.commander.mode) {
+                self.apply_mode_target(&s.body);
+            }
+            ran = self.control(&s.body, time_us, dt_s, &mut output);
+        } else if self.flight.is_some() {
+            // Idle on the ground (or disarmed): the controller is dropped.
+            self.flight = None;
+            self.guidance = None;
+        }
+        // The land detector and the take-off check, for the next tick's commander.
+        if let Some(s) = state {
+            let p = &self.params;
+            let hover = p.get(Id::VEH_MASS) * p.get(Id::VEH_GRAVITY);
+            let thrust_ratio = if ran {
+                output.diag.thrust_n / hover
+            } else {
+                0.0
+            };
+            self.on_ground =
+                self.land
+                    .on_ground(self.commander.landed, &s.body, thrust_ratio, dt_s);
+            self.takeoff_reached = (s.body.pos_ned_m.z - self.takeoff_z_m).abs() < 0.2;
         }
         if !ran {
             output.diag.governor_scale = 1.0;
             output.diag.active_obstacle = -1;
             output.diag.obstacles = self.obstacles.table().0.len() as u32;
+            self.last_diag = None;
+        } else {
+            self.last_diag = Some(output.diag);
         }
         let d = &mut output.diag;
         d.ticks = self.stats.ticks;
@@ -753,5 +1068,83 @@ impl Autopilot {
             mode: self.commander.base_mode(),
         });
         output
+    }
+
+    /// The reference and the controller; false when no controller is engaged.
+    fn control(
+        &mut self,
+        body: &BodyState,
+        time_us: u64,
+        dt_s: f32,
+        output: &mut TickOutput,
+    ) -> bool {
+        let Some(flight) = self.flight.as_mut() else {
+            return false;
+        };
+        let t_s = (time_us.saturating_sub(self.engaged_at_us)) as f32 * 1e-6;
+        let (table, _) = self.obstacles.table();
+        let mut steered = None;
+        let r: ReferenceSample<f32> = match (self.commander.mode, &self.reference) {
+            (Mode::Mission, Some(r)) => {
+                let st = flight.steer(r, &body.pos_ned_m, table, t_s, dt_s);
+                steered = Some(st);
+                st.sample
+            }
+            _ => match self.guidance.as_mut() {
+                Some(g) => {
+                    let err = self
+                        .last_reference
+                        .map_or(0.0, |r| (r.pos_ned_m - body.pos_ned_m).norm());
+                    g.step(err)
+                }
+                None => ReferenceSample::at_rest(body.pos_ned_m, 0.0),
+            },
+        };
+        *output = flight.step(body, &r, table, dt_s);
+        let d = &mut output.diag;
+        match &steered {
+            Some(st) => {
+                d.governor_scale = st.scale;
+                d.governor_flags = st.flags.bits();
+                d.reference_time_s = st.reference_time_s;
+            }
+            None => {
+                d.governor_scale = 1.0;
+                d.reference_time_s = t_s;
+            }
+        }
+        let approach = flight
+            .plan()
+            .governor
+            .map_or(f32::INFINITY, |g| g.approach_speed_m_s);
+        let err = (r.pos_ned_m - body.pos_ned_m).norm();
+        self.flight_events.note(
+            time_us,
+            d,
+            approach,
+            err,
+            body.vel_ned_m_s.norm(),
+            dt_s,
+            &mut self.log,
+        );
+        self.last_reference = Some(r);
+        true
+    }
+
+    fn on_commander_event(&mut self, e: Event) {
+        let mut s: heapless::String<50> = heapless::String::new();
+        match e {
+            Event::OffboardLost(mode) => {
+                let _ = write!(s, "failsafe: offboard lost, {}", mode.name());
+                self.event(severity::WARNING, &s);
+            }
+            Event::TakeoffDone => self.event(severity::INFO, "takeoff done: Hold"),
+            Event::Landed => {
+                self.flight = None;
+                self.guidance = None;
+                self.event(severity::INFO, "landed: disarmed");
+            }
+            Event::LiftedOff => self.event(severity::INFO, "in the air"),
+        }
     }
 }

@@ -11,6 +11,11 @@
 //!   bursting). `--rt` asks for SCHED_FIFO, mlockall and CPU pinning; where that is not
 //!   permitted the executive says so and runs without.
 //!
+//! Client links ([`ClientLink`], PX4's offboard API and ground-station ports) are served after
+//! every simulator cycle or real-time tick, without blocking: each datagram is handled and
+//! answered to the client it came from, then the link's due streams (on the firmware's clock)
+//! and new events go to every client of the link, and a HEARTBEAT once a second.
+//!
 //! Both modes send HEARTBEAT at 1 Hz (and every 100 ms before the first simulator message, so
 //! a simulator waiting for the handshake sees it quickly), watch for state loss, and drop and
 //! count malformed frames (the parser's [`cbfly_link::LinkStats`]). A datagram transport
@@ -20,12 +25,53 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use cbfly_link::transport::{Transport, TransportError, MAX_CHUNK};
+use cbfly_link::transport::{ClientSocket, Transport, TransportError, MAX_CHUNK};
 use cbfly_link::{FrameParser, LinkStats};
 
 use crate::autopilot::Autopilot;
 use crate::outbox::Outbox;
 use crate::params::Id;
+use crate::streams::LinkKind;
+
+/// A client link: its socket, parser and outbox (own sequence numbers).
+pub struct ClientLink {
+    /// Offboard API or ground station.
+    pub kind: LinkKind,
+    socket: ClientSocket,
+    parser: FrameParser,
+    out: Outbox,
+}
+
+impl ClientLink {
+    /// A client link of `kind` on `socket`.
+    pub fn new(kind: LinkKind, socket: ClientSocket) -> Self {
+        Self {
+            kind,
+            socket,
+            parser: FrameParser::new(),
+            out: Outbox::default(),
+        }
+    }
+
+    /// What the parser dropped on this link.
+    pub fn stats(&self) -> LinkStats {
+        self.parser.stats()
+    }
+
+    /// `udp:LOCAL -> REMOTE`.
+    pub fn describe(&self) -> &str {
+        self.socket.describe()
+    }
+
+    fn broadcast(&mut self) -> Result<(), TransportError> {
+        let mut r = Ok(());
+        for chunk in self.out.chunks(MAX_CHUNK) {
+            r = r.and(self.socket.broadcast(chunk));
+        }
+        self.out.clear();
+        r
+    }
+}
 
 /// How the executive is clocked.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -65,6 +111,8 @@ pub struct Executive {
     stats: DeadlineStats,
     idle_since_pending: Option<Instant>,
     buf: Box<[u8; MAX_CHUNK]>,
+    clients: Vec<ClientLink>,
+    next_client_heartbeat_us: u64,
 }
 
 impl Executive {
@@ -83,7 +131,56 @@ impl Executive {
             stats: DeadlineStats::default(),
             idle_since_pending: None,
             buf: Box::new([0u8; MAX_CHUNK]),
+            clients: Vec::new(),
+            next_client_heartbeat_us: 0,
         }
+    }
+
+    /// Serves `link` too (the offboard API or ground-station link).
+    pub fn add_client_link(&mut self, link: ClientLink) {
+        self.clients.push(link);
+    }
+
+    /// The client links.
+    pub fn client_links(&self) -> &[ClientLink] {
+        &self.clients
+    }
+
+    /// Reads every client datagram waiting, handles it, and answers the client it came from;
+    /// then each link's due streams (after a tick) and its new events.
+    fn serve_clients(&mut self, ticked: bool) -> Result<(), TransportError> {
+        let now = self.now_us();
+        let Self {
+            autopilot,
+            clients,
+            buf,
+            ..
+        } = self;
+        for link in clients.iter_mut() {
+            while let Some((n, from)) = link.socket.recv(buf)? {
+                let ClientLink {
+                    kind, parser, out, ..
+                } = link;
+                parser.push(&buf[..n], |f| autopilot.handle(f, *kind, now, out));
+                parser.end_of_datagram(|f| autopilot.handle(f, *kind, now, out));
+                for chunk in link.out.chunks(MAX_CHUNK) {
+                    link.socket.send_to(from, chunk)?;
+                }
+                link.out.clear();
+            }
+            if ticked {
+                autopilot.stream(link.kind, &mut link.out);
+            }
+            autopilot.drain_events(link.kind, &mut link.out);
+            if now >= self.next_client_heartbeat_us {
+                autopilot.heartbeat(&mut link.out);
+            }
+            link.broadcast()?;
+        }
+        if now >= self.next_client_heartbeat_us {
+            self.next_client_heartbeat_us = now + 1_000_000;
+        }
+        Ok(())
     }
 
     /// Microseconds on the monotonic clock since the executive started.
@@ -130,7 +227,7 @@ impl Executive {
                 ..
             } = self;
             let mut on_frame = |f: &cbfly_link::Frame, errors: u32| {
-                autopilot.handle(f, now, out);
+                autopilot.handle(f, LinkKind::Sim, now, out);
                 if lockstep {
                     if let Some(t) = autopilot.take_tick_due() {
                         let t0 = Instant::now();
@@ -166,8 +263,8 @@ impl Executive {
             self.autopilot.heartbeat(&mut self.out);
             self.next_heartbeat_us = now + if self.heard_sim { 1_000_000 } else { 100_000 };
         }
-        self.autopilot.check_state_loss(now, &mut self.out);
         self.autopilot.poll(now, &mut self.out);
+        self.autopilot.drain_events(LinkKind::Sim, &mut self.out);
         if !self.datagram && self.parser.pending() > 0 {
             let since = *self.idle_since_pending.get_or_insert_with(Instant::now);
             if since.elapsed() >= Duration::from_millis(5) {
@@ -177,7 +274,7 @@ impl Executive {
                     out,
                     ..
                 } = self;
-                parser.flush_stale(|f| autopilot.handle(f, now, out));
+                parser.flush_stale(|f| autopilot.handle(f, LinkKind::Sim, now, out));
                 self.idle_since_pending = None;
             }
         } else {
@@ -201,6 +298,7 @@ impl Executive {
         link.wait_readable(wait)?;
         let ticks = self.drain(link)?;
         self.flush(link)?;
+        self.serve_clients(ticks > 0)?;
         self.housekeeping(link)?;
         Ok(ticks)
     }
@@ -257,6 +355,7 @@ impl Executive {
             );
             self.flush(link)?;
             let compute_us = started.elapsed().as_secs_f64() * 1e6;
+            self.serve_clients(true)?;
             self.stats.ticks += 1;
             self.stats.total_compute_us += compute_us;
             self.stats.max_compute_us = self.stats.max_compute_us.max(compute_us);

@@ -70,13 +70,13 @@ pub enum ConfigErrorKind {
 }
 
 impl ConfigError {
-    fn param(param: &'static str, error: ParamError) -> Self {
+    pub(crate) fn param(param: &'static str, error: ParamError) -> Self {
         Self {
             param,
             kind: ConfigErrorKind::Param(error),
         }
     }
-    fn reason(param: &'static str, reason: &'static str) -> Self {
+    pub(crate) fn reason(param: &'static str, reason: &'static str) -> Self {
         Self {
             param,
             kind: ConfigErrorKind::Reason(reason),
@@ -198,6 +198,58 @@ impl Reference<f32> for OnboardReference {
             Self::Helix(r) => r.sample(t_s),
             Self::Line(r) => r.sample(t_s),
         }
+    }
+}
+
+/// What the safety plan and the certification need to know of a reference: its largest
+/// speed and acceleration, and the parameter that sets them (for messages).
+pub trait ReferenceBounds {
+    /// The largest speed along it \[m/s\].
+    fn max_speed_m_s(&self) -> f32;
+    /// The largest acceleration along it \[m/s²\].
+    fn max_accel_m_s2(&self) -> f32;
+    /// The parameter that sets its speed.
+    fn speed_param(&self) -> &'static str;
+    /// Whether a speed above the certified one is refused (true), or the caller caps its
+    /// speed at the certified one instead (false: the guided modes).
+    fn refused_when_too_fast(&self) -> bool {
+        true
+    }
+}
+
+/// The bounds of the guided modes' reference (docs/interop.md §4): the guidance limits.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GuidedBounds {
+    /// The largest speed \[m/s\].
+    pub max_speed_m_s: f32,
+    /// The largest acceleration \[m/s²\].
+    pub max_accel_m_s2: f32,
+}
+
+impl ReferenceBounds for GuidedBounds {
+    fn max_speed_m_s(&self) -> f32 {
+        self.max_speed_m_s
+    }
+    fn max_accel_m_s2(&self) -> f32 {
+        self.max_accel_m_s2
+    }
+    fn speed_param(&self) -> &'static str {
+        "MPC_XY_VEL_MAX"
+    }
+    fn refused_when_too_fast(&self) -> bool {
+        false
+    }
+}
+
+impl ReferenceBounds for OnboardReference {
+    fn max_speed_m_s(&self) -> f32 {
+        OnboardReference::max_speed_m_s(self)
+    }
+    fn max_accel_m_s2(&self) -> f32 {
+        OnboardReference::max_accel_m_s2(self)
+    }
+    fn speed_param(&self) -> &'static str {
+        OnboardReference::speed_param(self)
     }
 }
 
@@ -398,7 +450,7 @@ pub fn envelope(p: &Params, airframe: Airframe) -> Result<Option<AccelEnvelope<f
 pub fn safety_plan(
     p: &Params,
     airframe: Airframe,
-    reference: &OnboardReference,
+    reference: &dyn ReferenceBounds,
 ) -> Result<Plan<f32>, ConfigError> {
     let envelope = envelope(p, airframe)?;
     let braking = match setting(p.get(Id::CBF_BRK_ACC)) {
@@ -595,7 +647,7 @@ impl Flight {
     pub fn new(
         p: &Params,
         state: &BodyState,
-        reference: &OnboardReference,
+        reference: &dyn ReferenceBounds,
     ) -> Result<Self, ConfigError> {
         let airframe = Airframe::from_param(p.get(Id::CBF_AIRFRAME))
             .ok_or(ConfigError::reason("CBF_AIRFRAME", "unknown airframe"))?;
@@ -790,7 +842,7 @@ impl Flight {
     pub fn certify(
         &mut self,
         classes: &[(f32, f32)],
-        reference: &OnboardReference,
+        reference: &dyn ReferenceBounds,
         dt_s: f32,
     ) -> Result<Option<Certificate<f32>>, ConfigError> {
         let speed = reference.max_speed_m_s();
@@ -843,7 +895,12 @@ impl Flight {
         };
         let cert = cert.map_err(|e| ConfigError::param("CBF_DELTA", e))?;
         self.certificate = cert;
-        self.plan.judge(cert, speed).map_err(|r| ConfigError {
+        let judged = if reference.refused_when_too_fast() {
+            speed
+        } else {
+            0.0
+        };
+        self.plan.judge(cert, judged).map_err(|r| ConfigError {
             param: match r {
                 Refusal::TooFast { .. } => reference.speed_param(),
                 Refusal::NothingCertified {

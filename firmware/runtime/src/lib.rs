@@ -8,10 +8,17 @@ pub mod autopilot;
 #[cfg(feature = "std")]
 pub mod cli;
 pub mod commander;
+pub mod commands;
+pub mod events;
 #[cfg(feature = "std")]
 pub mod executive;
 pub mod flight;
+pub mod guidance;
 pub mod mission;
 pub mod obstacles;
+pub mod offboard;
 pub mod outbox;
+pub mod param_protocol;
 pub mod params;
+pub mod streams;
+pub mod telemetry;

@@ -4,8 +4,10 @@
 //! controller is rebuilt from the table when the vehicle arms, so a change takes effect at the
 //! next arming.
 //!
-//! Every value is a 32-bit float on the wire (MAV_PARAM_TYPE_REAL32); the integer-valued ones
-//! (`CBF_AIRFRAME`, `REF_KIND`, `REF_YAW_MODE`) must hold an integer.
+//! Values go on the wire as 32-bit floats, C-cast ([`param_type`]): the integer ones
+//! (`CBF_AIRFRAME`, `REF_KIND`, `COM_OBL_RC_ACT`, …) are MAV_PARAM_TYPE_INT32 and must hold
+//! an integer, the others REAL32. A PARAM_SET is checked twice: the value against its range,
+//! then the whole configuration it would produce ([`crate::param_protocol`]).
 
 /// One parameter's definition.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -136,6 +138,19 @@ table! {
     COM_RATE_HZ = p("COM_RATE_HZ", 1000.0, 1.0, 1e5),
     COM_STATE_LOSS = p("COM_STATE_LOSS", 0.5, 0.01, 60.0),
     COM_OBS_TIMEOUT = p("COM_OBS_TIMEOUT", 0.0, 0.0, 1e6),
+    // The guided modes (docs/interop.md §4), with PX4's names and defaults where PX4 has
+    // them; the speeds are also capped at the certified approach speed.
+    MIS_TAKEOFF_ALT = p("MIS_TAKEOFF_ALT", 2.5, 0.1, 1e4),
+    MPC_XY_VEL_MAX = p("MPC_XY_VEL_MAX", 12.0, 0.1, 100.0),
+    MPC_Z_VEL_MAX_UP = p("MPC_Z_VEL_MAX_UP", 3.0, 0.1, 50.0),
+    MPC_Z_VEL_MAX_DN = p("MPC_Z_VEL_MAX_DN", 1.5, 0.1, 50.0),
+    MPC_ACC_HOR = p("MPC_ACC_HOR", 3.0, 0.1, 50.0),
+    MPC_ACC_Z = p("MPC_ACC_Z", 3.0, 0.1, 50.0),
+    MPC_LAND_SPEED = p("MPC_LAND_SPEED", 0.7, 0.1, 10.0),
+    MPC_YAWRAUTO_MAX = p("MPC_YAWRAUTO_MAX", 45.0, 1.0, 1800.0),
+    MPC_SP_LAMBDA = p("MPC_SP_LAMBDA", 4.0, 0.1, 100.0),
+    COM_OF_LOSS_T = p("COM_OF_LOSS_T", 1.0, 0.0, 60.0),
+    COM_OBL_RC_ACT = i("COM_OBL_RC_ACT", 5.0, 0.0, 7.0),
 }
 
 /// How many parameters there are.
@@ -233,8 +248,27 @@ impl Params {
 pub fn affects_flight(index: usize) -> bool {
     !matches!(
         DEFS.get(index).map(|d| d.name),
-        None | Some("COM_STATE_LOSS") | Some("COM_OBS_TIMEOUT")
+        None | Some("COM_STATE_LOSS")
+            | Some("COM_OBS_TIMEOUT")
+            | Some("MIS_TAKEOFF_ALT")
+            | Some("COM_OF_LOSS_T")
+            | Some("COM_OBL_RC_ACT")
     )
+}
+
+/// MAV_PARAM_TYPE_INT32, the type of the integer parameters (PX4's INT32 ones among them).
+pub const TYPE_INT32: u8 = 6;
+/// MAV_PARAM_TYPE_REAL32.
+pub const TYPE_REAL32: u8 = 9;
+
+/// The MAV_PARAM_TYPE of the parameter at `index`. Values go on the wire C-cast to a float
+/// (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST, which AUTOPILOT_VERSION advertises): an
+/// INT32 parameter holding 5 is sent as 5.0.
+pub fn param_type(index: usize) -> u8 {
+    match DEFS.get(index) {
+        Some(d) if d.integer => TYPE_INT32,
+        _ => TYPE_REAL32,
+    }
 }
 
 /// The name as a MAVLink `param_id` (16 bytes, NUL-padded).

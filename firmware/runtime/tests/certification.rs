@@ -4,11 +4,13 @@
 //! arming is denied for such a configuration; the governor's approach limit lifts the speed
 //! refusal; a certified configuration arms.
 
+use cbfly_link::consts::mav_result;
 use cbfly_link::messages::{CommandAck, CommandLong, Odometry, ParamSet, ParamValue, Statustext};
 use cbfly_link::{encode, Frame, FrameParser, Header, Message, MAX_FRAME_LEN};
-use cbfly_runtime::autopilot::{mav_result, Autopilot};
+use cbfly_runtime::autopilot::Autopilot;
 use cbfly_runtime::outbox::Outbox;
 use cbfly_runtime::params::{Id, Params};
+use cbfly_runtime::streams::LinkKind;
 
 fn frame<M: Message>(m: &M) -> Frame {
     let mut buf = [0u8; MAX_FRAME_LEN];
@@ -58,9 +60,11 @@ fn param_set(ap: &mut Autopilot, id: Id, value: f32) -> (f32, Vec<String>) {
             param_id: name(id),
             param_type: 9,
         }),
+        LinkKind::Sim,
         0,
         &mut out,
     );
+    ap.drain_events(LinkKind::Sim, &mut out);
     let echo = replies(&out)
         .iter()
         .find_map(|f| f.decode::<ParamValue>())
@@ -153,7 +157,7 @@ fn odometry() -> Odometry {
 
 fn arm(ap: &mut Autopilot) -> (u8, Vec<String>) {
     let mut out = Outbox::default();
-    ap.handle(&frame(&odometry()), 0, &mut out);
+    ap.handle(&frame(&odometry()), LinkKind::Sim, 0, &mut out);
     ap.handle(
         &frame(&CommandLong {
             target_system: 1,
@@ -162,9 +166,11 @@ fn arm(ap: &mut Autopilot) -> (u8, Vec<String>) {
             param1: 1.0,
             ..Default::default()
         }),
+        LinkKind::Sim,
         0,
         &mut out,
     );
+    ap.drain_events(LinkKind::Sim, &mut out);
     let ack = replies(&out)
         .iter()
         .find_map(|f| f.decode::<CommandAck>())
@@ -173,25 +179,53 @@ fn arm(ap: &mut Autopilot) -> (u8, Vec<String>) {
 }
 
 #[test]
-fn arming_is_denied_for_an_uncertified_configuration() {
+fn an_uncertified_configuration_is_refused_at_start_up_as_a_whole() {
     let mut ap = Autopilot::new();
-    // Set at start-up (as cbfly-fw --param does), without the PARAM_SET check.
-    for (id, v) in [
+    // What cbfly-fw --param would set: each value is in range, the whole is not certified.
+    let set: Vec<(usize, f32)> = [
         (Id::GOV_APPROACH, 0.0),
         (Id::REF_KIND, 3.0),
         (Id::REF_VN, 25.0),
         (Id::REF_VD, 0.0),
         (Id::REF_RAMP, 30.0),
-    ] {
-        ap.set_param(id as usize, v).unwrap();
-    }
-    let (result, t) = arm(&mut ap);
-    assert_eq!(result, mav_result::DENIED, "{t:?}");
+    ]
+    .iter()
+    .map(|&(id, v)| (id as usize, v))
+    .collect();
+    let (at, e) = ap.set_params_at_startup(&set).unwrap_err();
+    assert_eq!(at, Id::REF_VN as usize);
     assert!(
-        t.iter()
-            .any(|m| m.starts_with("arming refused: REF_VN 25.0 m/s > certified ")),
-        "{t:?}"
+        e.to_string().starts_with("REF_VN 25.0 m/s > certified "),
+        "{e}"
     );
+    // Nothing was changed.
+    assert_eq!(ap.params().get(Id::REF_VN), Params::new().get(Id::REF_VN));
+    assert_eq!(ap.params().get(Id::GOV_APPROACH), 1.0);
+}
+
+#[test]
+fn arming_is_denied_without_a_vehicle_state() {
+    let mut ap = Autopilot::new();
+    let mut out = Outbox::default();
+    ap.handle(
+        &frame(&CommandLong {
+            target_system: 1,
+            target_component: 1,
+            command: 400,
+            param1: 1.0,
+            ..Default::default()
+        }),
+        LinkKind::Sim,
+        0,
+        &mut out,
+    );
+    ap.drain_events(LinkKind::Sim, &mut out);
+    let ack = replies(&out)
+        .iter()
+        .find_map(|f| f.decode::<CommandAck>())
+        .expect("COMMAND_ACK");
+    assert_eq!(ack.result, mav_result::DENIED);
+    assert!(texts(&out).contains(&"arming refused: no vehicle state".to_string()));
     assert!(!ap.commander().armed);
 }
 

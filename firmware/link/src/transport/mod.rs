@@ -20,11 +20,13 @@ use std::net::{SocketAddr, ToSocketAddrs};
 #[cfg(not(unix))]
 compile_error!("cbfly-link's transports (feature `std`) need a Unix host (poll(2), ttys)");
 
+pub mod client;
 mod poll;
 pub mod serial;
 pub mod shm;
 pub mod udp;
 
+pub use client::ClientSocket;
 pub use serial::SerialTransport;
 pub use shm::ShmTransport;
 pub use udp::UdpTransport;
