@@ -4,5 +4,8 @@
 //!
 //! - [`alloc_counter`]: a counting global allocator, to prove that a control tick allocates
 //!   nothing.
+//! - [`fields`]: a generated message's fields read back from its `Debug`, and a seeded
+//!   generator, for the codec cross-checks against pymavlink and the `mavlink` crate.
 
 pub mod alloc_counter;
+pub mod fields;

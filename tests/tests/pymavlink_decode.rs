@@ -25,6 +25,9 @@ use cbfly_link::geo::LocalFrame;
 use cbfly_link::{encode, for_each_message, Header, Message, MAX_FRAME_LEN};
 use cbfly_sim::sitl::sensors::{self, TrueState};
 use cbfly_sim::tlog::TlogWriter;
+use cbfly_tests::fields::{
+    has_non_finite_float, is_float_text, mavlink_name, parse_debug, Rng, RustValue,
+};
 
 /// The first record's timestamp (2023-11-14, µs since the Unix epoch), then one per 4 ms.
 const T0_US: u64 = 1_700_000_000_000_000;
@@ -68,86 +71,6 @@ fn python() -> PathBuf {
         String::from_utf8_lossy(&probe.stderr).trim()
     );
     py
-}
-
-/// splitmix64: a small seeded generator, so the log is the same on every run.
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    fn bytes(&mut self, n: usize) -> Vec<u8> {
-        (0..n).map(|_| self.next() as u8).collect()
-    }
-}
-
-/// A field's value as the Rust struct's `Debug` shows it.
-#[derive(Debug, Clone, PartialEq)]
-enum RustValue {
-    Scalar(String),
-    Array(Vec<String>),
-}
-
-impl RustValue {
-    fn items(&self) -> Vec<&str> {
-        match self {
-            RustValue::Scalar(s) => vec![s.as_str()],
-            RustValue::Array(v) => v.iter().map(String::as_str).collect(),
-        }
-    }
-}
-
-/// The fields of a derived `Debug` (`Name { a: 1, b: [1.0, 2.0] }`), in declaration order,
-/// which for the generated messages is wire order.
-fn parse_debug(s: &str) -> Result<Vec<(String, RustValue)>, String> {
-    let open = s.find(" { ").ok_or_else(|| format!("not a struct: {s}"))?;
-    let mut rest = s[open + 3..]
-        .strip_suffix(" }")
-        .ok_or_else(|| format!("not a struct: {s}"))?;
-    let mut fields = Vec::new();
-    while !rest.is_empty() {
-        let colon = rest
-            .find(": ")
-            .ok_or_else(|| format!("no field in {rest}"))?;
-        let name = rest[..colon].trim().to_string();
-        rest = &rest[colon + 2..];
-        let (value, after) = if let Some(inner) = rest.strip_prefix('[') {
-            let end = inner
-                .find(']')
-                .ok_or_else(|| format!("open array in {rest}"))?;
-            let items = inner[..end]
-                .split(", ")
-                .filter(|x| !x.is_empty())
-                .map(String::from)
-                .collect();
-            (RustValue::Array(items), &inner[end + 1..])
-        } else {
-            let end = rest.find(", ").unwrap_or(rest.len());
-            (RustValue::Scalar(rest[..end].to_string()), &rest[end..])
-        };
-        rest = after.strip_prefix(", ").unwrap_or(after);
-        fields.push((name, value));
-    }
-    Ok(fields)
-}
-
-/// Whether a `Debug` number is a float (Rust always prints `.`, an exponent, NaN or inf).
-fn is_float_text(s: &str) -> bool {
-    s.contains(['.', 'e', 'N', 'i'])
-}
-
-fn has_non_finite_float(fields: &[(String, RustValue)]) -> bool {
-    fields.iter().any(|(_, v)| {
-        v.items()
-            .iter()
-            .any(|x| is_float_text(x) && !x.parse::<f64>().is_ok_and(f64::is_finite))
-    })
 }
 
 /// One frame written to the log and what the Rust struct held.
@@ -289,11 +212,6 @@ fn unhex(s: &str) -> Option<Vec<u8>> {
         .step_by(2)
         .map(|i| u8::from_str_radix(&s[i..i + 2], 16).ok())
         .collect()
-}
-
-/// MAVLink's name of a Rust field (`type` is a keyword in Rust).
-fn mavlink_name(rust: &str) -> &str {
-    rust.strip_suffix('_').unwrap_or(rust)
 }
 
 /// The range of a MAVLink integer type.
