@@ -12,11 +12,11 @@
 #![cfg_attr(not(feature = "std"), no_std)]
 
 pub mod codec;
+pub mod consts;
 pub mod crc;
 pub mod diag;
 pub mod frame;
 pub mod geo;
-pub mod consts;
 pub mod messages;
 #[cfg(feature = "std")]
 pub mod transport;

@@ -2,7 +2,11 @@
 // ardupilotmega dialect). Do not edit by hand.
 //! The MAVLink messages cbfly handles: one plain struct per message, fields in wire order,
 //! with MAVLink 2 payload truncation on encode and zero extension on decode.
-#![allow(missing_docs, clippy::derivable_impls, clippy::field_reassign_with_default)]
+#![allow(
+    missing_docs,
+    clippy::derivable_impls,
+    clippy::field_reassign_with_default
+)]
 
 use crate::codec::{PayloadReader, PayloadWriter};
 use crate::Message;
@@ -1918,10 +1922,7 @@ pub struct Timesync {
 
 impl Default for Timesync {
     fn default() -> Self {
-        Self {
-            tc1: 0,
-            ts1: 0,
-        }
+        Self { tc1: 0, ts1: 0 }
     }
 }
 

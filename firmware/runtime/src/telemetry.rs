@@ -72,11 +72,6 @@ pub fn name10(s: &str) -> [u8; 10] {
     n
 }
 
-/// Heading from north \[rad\] of a body state.
-fn yaw_of(s: &BodyState) -> f32 {
-    s.world_from_body.euler_angles().2
-}
-
 impl Snapshot<'_> {
     /// Pushes `stream`'s message to `out`; returns false when there is nothing to send (no
     /// state, no home, not flying).
@@ -122,7 +117,7 @@ impl Snapshot<'_> {
                 let Some(d) = self.diag else { return false };
                 out.push(&NamedValueFloat {
                     time_boot_ms: t_ms,
-                    value: d.active_h_m2 - d.guaranteed_distance_m * d.guaranteed_distance_m,
+                    value: d.min_h_minus_delta_m2,
                     name: name10("CBF_H"),
                 });
                 out.push(&NamedValueFloat {
@@ -249,7 +244,6 @@ impl Snapshot<'_> {
             }),
             _ => {}
         }
-        let _ = yaw_of;
     }
 
     /// HOME_POSITION for home `h` (local NED).
