@@ -164,6 +164,22 @@ impl Obstacles {
         self.dirty = true;
     }
 
+    /// The first pair of obstacles in the table whose basins overlap with the blend band
+    /// `band_m2` (the core's `spacing_violations`), and how many pairs do.
+    pub fn spacing_violations(&mut self, band_m2: f32) -> (usize, Option<(usize, usize)>) {
+        let mut t: cbfly_core::barrier::ObstacleTable<f32, MAX_OBSTACLES> = Default::default();
+        for o in self.table().0 {
+            let _ = t.push(*o);
+        }
+        let mut first = None;
+        let mut n = 0;
+        for w in t.spacing_violations(band_m2) {
+            first.get_or_insert((w.first, w.second));
+            n += 1;
+        }
+        (n, first)
+    }
+
     /// The filter's table, rebuilt if something changed. An obstacle whose δ is invalid
     /// (δ₁ ≤ δ, say) is left out; `rejected` counts those.
     pub fn table(&mut self) -> (&[Obstacle<f32>], usize) {

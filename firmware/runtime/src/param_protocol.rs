@@ -4,7 +4,9 @@
 //! A PARAM_SET is validated against the whole configuration it would produce, not only its
 //! own range: the clearances (0 < δ < δ₁, fence margins m < m₁, so no obstacle can drop out
 //! of the table), and then the flight controller is built and certified as arming would
-//! build it (Theorem 1's bound, gains, limits, the certified approach, docs/math.md §18). A
+//! build it (Theorem 1's bound, gains, limits, the certified approach, docs/math.md §18), and
+//! the obstacles now in the table must not get overlapping basins (the paper's spacing (16),
+//! with the blend band) where they had none. A
 //! refused set keeps the old value; the PARAM_VALUE echo then carries the old value, and a
 //! STATUSTEXT says why. At start-up (`--param`) the same check runs once on the final set.
 
@@ -45,6 +47,8 @@ impl Autopilot {
             .params
             .at(index)
             .ok_or(ParamRefusal::Value(SetError::Unknown))?;
+        let band = |ap: &Self| ap.params.get(crate::params::Id::CBF_BAND);
+        let (overlaps_before, _) = self.obstacles.spacing_violations(band(self));
         self.params.set(index, value).map_err(ParamRefusal::Value)?;
         self.apply_clearance();
         let check = if before != value && params::affects_flight(index) {
@@ -52,6 +56,15 @@ impl Autopilot {
         } else {
             self.check_clearances()
         };
+        // The basin spacing of the obstacles in the table (the paper's (16), with the blend
+        // band): a set may not make basins overlap that were apart.
+        let check = check.and_then(|()| match self.obstacles.spacing_violations(band(self)) {
+            (n, Some(_)) if n > overlaps_before => Err(ConfigError::reason(
+                params::DEFS[index].name,
+                "basins overlap",
+            )),
+            _ => Ok(()),
+        });
         check.map_err(|e| {
             let _ = self.params.set(index, before);
             self.apply_clearance();

@@ -107,7 +107,10 @@ fn commands_are_acknowledged_to_their_sender_and_unknown_ones_unsupported() {
     // Arming without a state: refused with the reason.
     let (ack, t) = command(&mut ap, mav_cmd::COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0]);
     assert_eq!(ack.result, mav_result::DENIED);
-    assert!(t.contains(&"arming refused: no vehicle state".into()), "{t:?}");
+    assert!(
+        t.contains(&"arming refused: no vehicle state".into()),
+        "{t:?}"
+    );
 }
 
 #[test]
@@ -198,7 +201,10 @@ fn the_parameter_list_is_complete_and_typed() {
     }
     let obl = &values[Id::COM_OBL_RC_ACT as usize];
     assert_eq!((obl.param_type, obl.param_value), (params::TYPE_INT32, 5.0));
-    assert_eq!(values[Id::MIS_TAKEOFF_ALT as usize].param_type, params::TYPE_REAL32);
+    assert_eq!(
+        values[Id::MIS_TAKEOFF_ALT as usize].param_type,
+        params::TYPE_REAL32
+    );
 }
 
 #[test]
@@ -346,4 +352,36 @@ fn fence_uploads_replace_and_clear_the_obstacle_table() {
         },
     );
     assert_eq!(ap.obstacle_count(), 0);
+}
+
+#[test]
+fn a_parameter_set_may_not_make_the_basins_of_the_fence_circles_overlap() {
+    let mut ap = Autopilot::new();
+    // Two 1 m circles 5.6 m apart: basins of radius √(δ₁ + b) ≈ 1.97 m are apart.
+    assert_eq!(
+        upload(&mut ap, &[(47.39780, 8.5456, 1.0), (47.39785, 8.5456, 1.0)]),
+        0
+    );
+    let out = send(
+        &mut ap,
+        LinkKind::Gcs,
+        &ParamSet {
+            target_system: 1,
+            target_component: 1,
+            param_id: params::param_id(Id::CBF_FENCE_MRG1 as usize),
+            param_value: 2.0,
+            param_type: params::TYPE_REAL32,
+        },
+    );
+    let echo = frames(&out)
+        .iter()
+        .find_map(|f| f.decode::<ParamValue>())
+        .expect("echo");
+    // (1 + 2)² + b: basins of 3.08 m radius would overlap; the old margin stays.
+    assert_eq!(echo.param_value, Params::new().get(Id::CBF_FENCE_MRG1));
+    assert!(
+        texts(&out).contains(&"param refused: CBF_FENCE_MRG1 basins overlap".into()),
+        "{:?}",
+        texts(&out)
+    );
 }
