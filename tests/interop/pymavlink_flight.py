@@ -1,0 +1,79 @@
+#!/usr/bin/env python3
+"""The geofenced offboard flight with pymavlink, on the offboard/API link (udpin 14540+N):
+connect, wait for health and home, arm, take off, upload an exclusion circle across the path
+(MISSION_ITEM_INT frame GLOBAL_INT), stream a position setpoint behind the circle, then a
+velocity setpoint back towards it, land, wait for the disarm. Asserts from its own
+LOCAL_POSITION_NED that the vehicle never entered the circle, reached the goal and tracked
+the velocity where the circle was out of the way. Prints one JSON line.
+"""
+import time
+
+import _common as c
+
+
+def main():
+    args = c.parse_args(__doc__)
+    deadline = time.monotonic() + args.timeout
+    result = {"client": "pymavlink", "instance": args.instance, "ok": False, "reached": False,
+              "velocity_tracked": False, "disarmed": False}
+    fence = None
+    try:
+        link = c.Link(f"udpin:0.0.0.0:{c.OFFBOARD_PORT + args.instance}", deadline)
+        link.wait_heartbeat()
+        link.wait_health_and_home()
+        home = link.home
+        home_deg = (home.latitude * 1e-7, home.longitude * 1e-7)
+        home_ne = (home.x, home.y)
+        c.log("healthy; home", home_deg, home_ne)
+        link.arm_and_take_off()
+        c.log("airborne at", link.pos)
+
+        centre_deg = c.offset_deg(home_deg, *c.FENCE_NE)
+        link.upload_fence(centre_deg, c.FENCE_RADIUS_M)
+        fence = c.FenceWatch((home_ne[0] + c.FENCE_NE[0], home_ne[1] + c.FENCE_NE[1]),
+                             c.FENCE_RADIUS_M)
+        link.hooks.append(lambda m: fence.add(m.x, m.y) if m.get_type() == "LOCAL_POSITION_NED"
+                          else None)
+        c.log("fence uploaded at", centre_deg)
+
+        alt = link.pos[2]
+        link.start_offboard(link.pos)
+        goal = (home_ne[0] + c.GOAL_NE[0], home_ne[1] + c.GOAL_NE[1], alt)
+        link.setpoint = ("pos", goal)
+        link.wait_state("the goal", lambda: ((link.pos[0] - goal[0]) ** 2 +
+                                             (link.pos[1] - goal[1]) ** 2) ** 0.5
+                        < c.GOAL_TOLERANCE_M, 60.0)
+        result["reached"] = True
+        c.log("goal reached at", link.pos, "closest to the circle so far", fence.min_distance)
+
+        track = c.VelocityTrack(c.VELOCITY_NED, fence)
+        link.hooks.append(lambda m: track.add(m.x, m.y, m.vx, m.vy, m.vz)
+                          if m.get_type() == "LOCAL_POSITION_NED" else None)
+        link.setpoint = ("vel", c.VELOCITY_NED)
+        link.pump(c.VELOCITY_SECONDS)
+        result["velocity_worst_error_m_s"] = track.worst
+        result["velocity_samples"] = track.samples
+        result["velocity_tracked"] = track.ok()
+        if link.custom_mode != c.MODE_OFFBOARD:
+            raise AssertionError(f"left OFFBOARD during the flight: custom_mode {link.custom_mode}")
+        link.setpoint = ("vel", (0.0, 0.0, 0.0))
+        link.pump(1.0)
+        link.land_and_disarm()
+        result["disarmed"] = True
+        result["landed_state"] = link.landed_state
+        if not fence.outside():
+            raise AssertionError(f"entered the exclusion circle: {fence.min_distance:.3f} m "
+                                 f"from its centre, radius {fence.radius} m")
+        if not track.ok():
+            raise AssertionError(f"velocity not tracked away from the circle: worst error "
+                                 f"{track.worst:.3f} m/s over {track.samples} samples")
+        result["ok"] = True
+    except Exception as e:  # noqa: BLE001 - every failure ends in the JSON line
+        result["error"] = f"{type(e).__name__}: {e}"
+    if fence is not None:
+        result.update(fence.summary())
+    c.finish(result)
+
+
+if __name__ == "__main__":
+    main()
