@@ -55,11 +55,17 @@ GOAL_NE = (20.0, 0.0)
 FENCE_NE = (10.0, 0.5)
 FENCE_RADIUS_M = 3.0
 VELOCITY_NED = (-1.0, 0.0, 0.0)
-VELOCITY_SECONDS = 8.0
-# The velocity is checked where the circle is farther than this beyond its radius, after
-# this long.
-TRACK_CLEARANCE_M = 3.0
-TRACK_SETTLE_S = 2.0
+# The velocity phase ends once the vehicle has stopped at the circle (having flown
+# VELOCITY_STOP_AFTER_M, slower than VELOCITY_STOPPED_M_S), or gone past it, or after
+# VELOCITY_MAX_S of wall time.
+VELOCITY_STOP_AFTER_M = 4.0
+VELOCITY_STOPPED_M_S = 0.2
+VELOCITY_MAX_S = 25.0
+# The velocity is checked (to TRACK_TOLERANCE_M_S) once the vehicle has flown TRACK_SETTLE_M
+# from where the phase began, while the circle is farther than TRACK_CLEARANCE_M beyond its
+# radius: positions, not times, so the check does not depend on the simulation speed.
+TRACK_SETTLE_M = 2.0
+TRACK_CLEARANCE_M = 2.0
 TRACK_TOLERANCE_M_S = 0.3
 GOAL_TOLERANCE_M = 0.5
 
@@ -132,29 +138,44 @@ class FenceWatch:
 
 
 class VelocityTrack:
-    """The worst velocity error where the circle does not matter (after a settling time and
-    away from it)."""
+    """The velocity phase: the worst velocity error where the circle does not matter (see
+    TRACK_*), and whether the phase is over (`done`: stopped at the circle, or past it)."""
 
     def __init__(self, setpoint, fence):
         self.setpoint = setpoint
         self.fence = fence
-        self.start = time.monotonic()
+        self.start_ne = None
+        self.started = time.monotonic()
         self.worst = 0.0
         self.samples = 0
+        self.done = False
+        self.how = None
 
     def add(self, north, east, vn, ve, vd):
-        if time.monotonic() - self.start < TRACK_SETTLE_S:
-            return
+        if self.start_ne is None:
+            self.start_ne = (north, east)
+        flown = math.hypot(north - self.start_ne[0], east - self.start_ne[1])
         d = math.hypot(north - self.fence.centre[0], east - self.fence.centre[1])
-        if d < self.fence.radius + TRACK_CLEARANCE_M:
-            return
-        sp = self.setpoint
-        e = math.sqrt((vn - sp[0]) ** 2 + (ve - sp[1]) ** 2 + (vd - sp[2]) ** 2)
-        self.worst = max(self.worst, e)
-        self.samples += 1
+        speed = math.sqrt(vn * vn + ve * ve + vd * vd)
+        if flown >= TRACK_SETTLE_M and d >= self.fence.radius + TRACK_CLEARANCE_M:
+            sp = self.setpoint
+            e = math.sqrt((vn - sp[0]) ** 2 + (ve - sp[1]) ** 2 + (vd - sp[2]) ** 2)
+            self.worst = max(self.worst, e)
+            self.samples += 1
+        if not self.done:
+            if flown >= VELOCITY_STOP_AFTER_M and speed < VELOCITY_STOPPED_M_S:
+                self.done, self.how = True, "stopped at the circle"
+            elif north < self.fence.centre[0] - self.fence.radius:
+                self.done, self.how = True, "went past the circle"
+            elif time.monotonic() - self.started > VELOCITY_MAX_S:
+                self.done, self.how = True, f"{VELOCITY_MAX_S} s"
 
     def ok(self):
         return self.samples >= 5 and self.worst < TRACK_TOLERANCE_M_S
+
+    def summary(self):
+        return {"velocity_worst_error_m_s": self.worst, "velocity_samples": self.samples,
+                "velocity_phase_end": self.how}
 
 
 # ------------------------------------------------------------------------------------------
@@ -346,7 +367,7 @@ class Link:
         home_d = self.home.z if self.home is not None else 0.0
         self.wait_state("the takeoff (z < -2.2 m, landed_state IN_AIR)",
                         lambda: self.pos is not None and self.pos[2] < home_d - 2.2
-                        and self.landed_state == LANDED_IN_AIR, 30.0)
+                        and self.landed_state == LANDED_IN_AIR, 60.0)
 
     def upload_fence(self, centre_deg, radius, frame=None):
         """One exclusion circle, mission_type FENCE; raises unless MISSION_ACK is ACCEPTED."""

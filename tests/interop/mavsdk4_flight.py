@@ -77,7 +77,7 @@ def main():
         action.takeoff()
         poll("the takeoff (in air above 2.2 m)",
              lambda: last["pv"].position.down_m < -2.2
-             and telemetry.landed_state() == LandedState.IN_AIR, 30.0)
+             and telemetry.landed_state() == LandedState.IN_AIR, 60.0)
         c.log("airborne at", last["pv"].position.down_m)
 
         centre_deg = c.offset_deg(home_deg, *c.FENCE_NE)
@@ -103,9 +103,8 @@ def main():
 
         track = c.VelocityTrack(c.VELOCITY_NED, fence)
         offboard.set_velocity_ned(VelocityNedYaw(*c.VELOCITY_NED, 0.0))
-        time.sleep(c.VELOCITY_SECONDS)
-        result["velocity_worst_error_m_s"] = track.worst
-        result["velocity_samples"] = track.samples
+        poll("the end of the velocity phase", lambda: track.done, c.VELOCITY_MAX_S + 5.0)
+        result.update(track.summary())
         result["velocity_tracked"] = track.ok()
         if telemetry.flight_mode() != FlightMode.OFFBOARD:
             raise AssertionError(f"left OFFBOARD during the flight: {telemetry.flight_mode()!r}")

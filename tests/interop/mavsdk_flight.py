@@ -77,7 +77,7 @@ async def fly(args, result, state):
         await drone.action.takeoff()
         await until("the takeoff (in air above 2.2 m)",
                     lambda: latest["pv"].position.down_m < -2.2
-                    and latest["landed"] == LandedState.IN_AIR, 30.0)
+                    and latest["landed"] == LandedState.IN_AIR, 60.0)
 
         centre_deg = c.offset_deg(home_deg, *c.FENCE_NE)
         await drone.geofence.upload_geofence(GeofenceData([], [
@@ -102,9 +102,8 @@ async def fly(args, result, state):
 
         track = state["track"] = c.VelocityTrack(c.VELOCITY_NED, state["fence"])
         await drone.offboard.set_velocity_ned(VelocityNedYaw(*c.VELOCITY_NED, 0.0))
-        await asyncio.sleep(c.VELOCITY_SECONDS)
-        result["velocity_worst_error_m_s"] = track.worst
-        result["velocity_samples"] = track.samples
+        await until("the end of the velocity phase", lambda: track.done, c.VELOCITY_MAX_S + 5.0)
+        result.update(track.summary())
         result["velocity_tracked"] = track.ok()
         if latest["mode"] != FlightMode.OFFBOARD:
             raise AssertionError(f"left OFFBOARD during the flight: {latest['mode']!r}")

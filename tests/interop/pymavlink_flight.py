@@ -50,9 +50,8 @@ def main():
         link.hooks.append(lambda m: track.add(m.x, m.y, m.vx, m.vy, m.vz)
                           if m.get_type() == "LOCAL_POSITION_NED" else None)
         link.setpoint = ("vel", c.VELOCITY_NED)
-        link.pump(c.VELOCITY_SECONDS)
-        result["velocity_worst_error_m_s"] = track.worst
-        result["velocity_samples"] = track.samples
+        link.wait_state("the end of the velocity phase", lambda: track.done, c.VELOCITY_MAX_S + 5.0)
+        result.update(track.summary())
         result["velocity_tracked"] = track.ok()
         if link.custom_mode != c.MODE_OFFBOARD:
             raise AssertionError(f"left OFFBOARD during the flight: custom_mode {link.custom_mode}")

@@ -443,26 +443,38 @@ fn fly(
     out.reached = true;
     eprintln!("goal reached at {:?}", link.state.position);
 
-    // Velocity: back towards the circle at 1 m/s for 8 s; the barrier has to stop or steer
-    // the vehicle at the circle. Tracked: within 0.3 m/s after 2 s, wherever the circle is
-    // more than 3 m beyond its radius (so not slowed by it).
+    // Velocity: back towards the circle at 1 m/s, until the barrier has stopped the vehicle
+    // (4 m flown, slower than 0.2 m/s) or it has gone past the circle (or 25 s). Tracked:
+    // within 0.3 m/s once 2 m from the start, wherever the circle is more than 2 m beyond
+    // its radius (positions, not times: independent of the simulation speed).
     let v = [-1.0, 0.0, 0.0];
     *setpoint.lock().unwrap() = Some(Setpoint::Velocity(v));
-    let start = Instant::now();
     let (mut worst, mut samples) = (0.0f32, 0);
     let centre = link.state.fence_centre.unwrap_or_default();
-    let _ = link.wait_for("", Duration::from_secs(8), |s, _, m| {
-        if let MavMessage::LOCAL_POSITION_NED(p) = m {
-            let clear = (p.x - centre[0]).hypot(p.y - centre[1]) > args.fence_radius + 3.0;
-            if start.elapsed() > Duration::from_secs(2) && clear {
+    let radius = args.fence_radius;
+    let mut start: Option<[f32; 2]> = None;
+    let _ = link.wait_for(
+        "the end of the velocity phase",
+        Duration::from_secs(25),
+        |s, _, m| {
+            let MavMessage::LOCAL_POSITION_NED(p) = m else {
+                return (s.custom_mode != PX4_OFFBOARD).then_some(());
+            };
+            let [n0, e0] = *start.get_or_insert([p.x, p.y]);
+            let flown = (p.x - n0).hypot(p.y - e0);
+            let clear = (p.x - centre[0]).hypot(p.y - centre[1]) >= radius + 2.0;
+            let speed = (p.vx * p.vx + p.vy * p.vy + p.vz * p.vz).sqrt();
+            if flown >= 2.0 && clear {
                 let e =
                     ((p.vx - v[0]).powi(2) + (p.vy - v[1]).powi(2) + (p.vz - v[2]).powi(2)).sqrt();
                 worst = worst.max(e);
                 samples += 1;
             }
-        }
-        (s.custom_mode != PX4_OFFBOARD).then_some(())
-    });
+            let stopped = flown >= 4.0 && speed < 0.2;
+            let past = p.x < centre[0] - radius;
+            (stopped || past || s.custom_mode != PX4_OFFBOARD).then_some(())
+        },
+    );
     if link.state.custom_mode != PX4_OFFBOARD {
         return Err(format!(
             "left OFFBOARD during the velocity setpoint: custom_mode {}",
