@@ -1,0 +1,376 @@
+//! Real MAVLink clients fly the real firmware: each test starts `cbfly-sim sitl --instance N
+//! --speed 2` (the firmware as its own process, PX4's client ports for instance N), waits for
+//! its `ready` line, runs one client against it, and checks the client's exit status and the
+//! JSON line it prints (for the flights: the vehicle stayed out of the exclusion circle the
+//! client uploaded, by the client's own telemetry). Then the sitl gets SIGTERM and must exit.
+//!
+//! The clients:
+//! - `cbfly-rust-offboard` (examples/rust-offboard, the `mavlink` crate);
+//! - `tests/interop/pymavlink_flight.py`, `mavsdk4_flight.py` (MAVSDK 4, the native binding,
+//!   from `CBFLY_PYTHON`, default `.venv`), `mavsdk_flight.py` (MAVSDK-Python 3, the gRPC
+//!   wrapper and its mavsdk_server, from `CBFLY_PYTHON_MAVSDK3`, default `.venv-mavsdk3`);
+//! - `pymavlink_gcs_startup.py` (MAVProxy's/QGroundControl's start-up on the ground-station
+//!   link), `pymavlink_params.py` (a parameter set and a refused one), `offboard_loss.py`
+//!   (the client dies in OFFBOARD: the vehicle holds).
+//!
+//! The sitl is built in release (`cargo build --release -p cbfly-sim`, once): it is paced by
+//! the wall clock, and a debug firmware cannot keep up. `scripts/setup-python` makes both
+//! Python environments. The sitls run one at a time (two cores run one lockstep sitl at
+//! speed 2, not seven); each test has its own instance, so ports never collide with another
+//! run either. Logs of every run (the sitl's and the client's stderr) are kept under the
+//! test's temporary directory.
+
+use std::io::{BufRead, BufReader, Read};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::mpsc;
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+/// How long the sitl may take to print `ready`.
+const READY_TIMEOUT: Duration = Duration::from_secs(90);
+/// What a client is told (`--timeout`), and when it is killed.
+const CLIENT_TIMEOUT_S: u64 = 170;
+const CLIENT_KILL: Duration = Duration::from_secs(CLIENT_TIMEOUT_S + 30);
+/// How long the sitl may take to exit after SIGTERM.
+const STOP_TIMEOUT: Duration = Duration::from_secs(20);
+
+/// One sitl at a time.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("tests/ has a parent")
+        .to_path_buf()
+}
+
+fn log_dir() -> PathBuf {
+    let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("interop_clients");
+    std::fs::create_dir_all(&d).expect("log dir");
+    d
+}
+
+/// Builds `bin` of `package` (in the release profile when `release`, else in this test's
+/// profile) in this test's target directory, and returns its path.
+fn cargo_bin(package: &str, bin: &str, release: bool) -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable");
+    // target/<profile>/deps/<test>
+    let profile_dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("target/<profile>/deps/<test>")
+        .to_path_buf();
+    let target_dir = profile_dir.parent().expect("target/").to_path_buf();
+    let release = release || profile_dir.file_name().is_some_and(|n| n == "release");
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let mut cmd = Command::new(cargo);
+    cmd.args(["build", "--quiet", "-p", package, "--bin", bin])
+        .current_dir(workspace_root())
+        .env("CARGO_TARGET_DIR", &target_dir);
+    if release {
+        cmd.arg("--release");
+    }
+    let status = cmd.status().expect("cargo build runs");
+    assert!(
+        status.success(),
+        "cargo build -p {package} --bin {bin} failed"
+    );
+    let dir = if release {
+        target_dir.join("release")
+    } else {
+        profile_dir
+    };
+    let path = dir.join(bin);
+    assert!(path.exists(), "{} missing after the build", path.display());
+    path
+}
+
+fn python(var: &str, venv: &str) -> PathBuf {
+    let py = std::env::var_os(var)
+        .map(PathBuf::from)
+        .unwrap_or_else(|| workspace_root().join(venv).join("bin/python"));
+    assert!(
+        py.exists(),
+        "no Python at {} ({var} unset or wrong): run scripts/setup-python",
+        py.display()
+    );
+    py
+}
+
+/// A running `cbfly-sim sitl`; SIGKILLed on drop if still running.
+struct Sitl {
+    child: Child,
+    log: PathBuf,
+}
+
+impl Sitl {
+    fn start(instance: u16) -> Sitl {
+        // Release: the sitl runs paced by the wall clock, and a debug firmware cannot keep up.
+        let exe = cargo_bin("cbfly-sim", "cbfly-sim", true);
+        let log = log_dir().join(format!("sitl-{instance}.log"));
+        let err = std::fs::File::create(&log).expect("sitl log");
+        let mut child = Command::new(&exe)
+            .args(["sitl", "--instance", &instance.to_string(), "--speed", "2"])
+            .current_dir(workspace_root())
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(err)
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start {}: {e}", exe.display()));
+        let stdout = child.stdout.take().expect("stdout");
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines() {
+                let Ok(line) = line else { return };
+                let _ = tx.send(line);
+            }
+        });
+        let mut sitl = Sitl { child, log };
+        let until = Instant::now() + READY_TIMEOUT;
+        let mut seen = Vec::new();
+        loop {
+            match rx.recv_timeout(Duration::from_millis(200)) {
+                Ok(line) if line.contains("ready") => {
+                    eprintln!("sitl {instance}: {line}");
+                    break;
+                }
+                Ok(line) => seen.push(line),
+                Err(mpsc::RecvTimeoutError::Timeout) => {}
+                Err(mpsc::RecvTimeoutError::Disconnected) => {
+                    let status = sitl.child.wait().ok();
+                    panic!(
+                        "cbfly-sim sitl --instance {instance} ended before `ready` ({status:?}); \
+                         stdout: {seen:?}; stderr: {}",
+                        sitl.stderr()
+                    );
+                }
+            }
+            assert!(
+                Instant::now() < until,
+                "cbfly-sim sitl --instance {instance}: no `ready` line within {READY_TIMEOUT:?}; \
+                 stdout: {seen:?}; stderr: {}",
+                sitl.stderr()
+            );
+        }
+        // Keep draining stdout so the sitl never blocks on a full pipe.
+        std::thread::spawn(move || for _ in rx {});
+        sitl
+    }
+
+    fn stderr(&self) -> String {
+        let s = std::fs::read_to_string(&self.log).unwrap_or_default();
+        let tail: Vec<&str> = s.lines().rev().take(40).collect();
+        tail.into_iter().rev().collect::<Vec<_>>().join("\n")
+    }
+
+    /// SIGTERM, then the exit within [`STOP_TIMEOUT`].
+    fn stop(mut self) -> ExitStatus {
+        let pid = self.child.id().to_string();
+        let _ = Command::new("kill").args(["-TERM", &pid]).status();
+        let until = Instant::now() + STOP_TIMEOUT;
+        loop {
+            if let Some(status) = self.child.try_wait().expect("wait sitl") {
+                return status;
+            }
+            assert!(
+                Instant::now() < until,
+                "cbfly-sim sitl did not exit within {STOP_TIMEOUT:?} of SIGTERM; stderr: {}",
+                self.stderr()
+            );
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+}
+
+impl Drop for Sitl {
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// Runs `cmd` until it exits or [`CLIENT_KILL`]; returns its status (None: killed), stdout
+/// and stderr.
+fn run_client(mut cmd: Command, name: &str) -> (Option<ExitStatus>, String, String) {
+    let mut child = cmd
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
+    let mut out = child.stdout.take().expect("stdout");
+    let mut err = child.stderr.take().expect("stderr");
+    let out_t = std::thread::spawn(move || {
+        let mut s = String::new();
+        let _ = out.read_to_string(&mut s);
+        s
+    });
+    let err_t = std::thread::spawn(move || {
+        let mut s = String::new();
+        let _ = err.read_to_string(&mut s);
+        s
+    });
+    let until = Instant::now() + CLIENT_KILL;
+    let status = loop {
+        if let Some(s) = child.try_wait().expect("wait client") {
+            break Some(s);
+        }
+        if Instant::now() > until {
+            let _ = child.kill();
+            let _ = child.wait();
+            break None;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    (
+        status,
+        out_t.join().unwrap_or_default(),
+        err_t.join().unwrap_or_default(),
+    )
+}
+
+/// Starts the sitl, runs the client, stops the sitl; returns the client's JSON line after
+/// checking it succeeded.
+fn fly(instance: u16, name: &str, mut client: Command) -> Value {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let sitl = Sitl::start(instance);
+    client.current_dir(workspace_root());
+    let (status, stdout, stderr) = run_client(client, name);
+    std::fs::write(log_dir().join(format!("{name}-{instance}.log")), &stderr).ok();
+    let sitl_log = sitl.stderr();
+    let sitl_status = sitl.stop();
+    let json = stdout
+        .lines()
+        .rev()
+        .find_map(|l| serde_json::from_str::<Value>(l.trim()).ok())
+        .unwrap_or(Value::Null);
+    assert!(
+        status.is_some_and(|s| s.success()) && json["ok"] == Value::Bool(true),
+        "{name} against sitl instance {instance}: exit {status:?}\nresult: {json}\n\
+         stdout:\n{stdout}\nclient stderr (tail):\n{}\nsitl stderr (tail):\n{sitl_log}",
+        tail(&stderr, 60)
+    );
+    eprintln!("{name}: {json}; sitl exit {sitl_status:?}");
+    json
+}
+
+fn tail(s: &str, n: usize) -> String {
+    let lines: Vec<&str> = s.lines().collect();
+    lines[lines.len().saturating_sub(n)..].join("\n")
+}
+
+fn script(py: &Path, name: &str, instance: u16) -> Command {
+    let mut cmd = Command::new(py);
+    cmd.arg(workspace_root().join("tests/interop").join(name))
+        .args(["--instance", &instance.to_string()])
+        .args(["--timeout", &CLIENT_TIMEOUT_S.to_string()]);
+    cmd
+}
+
+/// The flight clients: out of the circle, at the goal, velocity tracked, disarmed.
+fn check_flight(name: &str, json: &Value) {
+    let min = json["min_fence_distance_m"].as_f64();
+    let radius = json["fence_radius_m"].as_f64();
+    assert!(
+        matches!((min, radius), (Some(m), Some(r)) if m >= r),
+        "{name}: the vehicle entered the circle: {json}"
+    );
+    for key in ["reached", "velocity_tracked", "disarmed"] {
+        assert_eq!(json[key], Value::Bool(true), "{name}: {key}: {json}");
+    }
+}
+
+#[test]
+fn rust_mavlink_client_flies_the_fenced_offboard_mission() {
+    let exe = cargo_bin("cbfly-rust-offboard", "cbfly-rust-offboard", false);
+    let instance = 10;
+    let mut cmd = Command::new(exe);
+    cmd.args(["--port", &(14540 + instance).to_string()])
+        .args(["--timeout", &CLIENT_TIMEOUT_S.to_string()]);
+    let json = fly(instance, "cbfly-rust-offboard", cmd);
+    check_flight("cbfly-rust-offboard", &json);
+}
+
+#[test]
+fn pymavlink_flies_the_fenced_offboard_mission() {
+    let py = python("CBFLY_PYTHON", ".venv");
+    let json = fly(
+        11,
+        "pymavlink_flight",
+        script(&py, "pymavlink_flight.py", 11),
+    );
+    check_flight("pymavlink_flight", &json);
+}
+
+#[test]
+fn mavsdk3_grpc_flies_the_fenced_offboard_mission() {
+    let py = python("CBFLY_PYTHON_MAVSDK3", ".venv-mavsdk3");
+    let json = fly(12, "mavsdk_flight", script(&py, "mavsdk_flight.py", 12));
+    check_flight("mavsdk_flight", &json);
+}
+
+#[test]
+fn mavsdk4_native_flies_the_fenced_offboard_mission() {
+    let py = python("CBFLY_PYTHON", ".venv");
+    let json = fly(13, "mavsdk4_flight", script(&py, "mavsdk4_flight.py", 13));
+    check_flight("mavsdk4_flight", &json);
+}
+
+#[test]
+fn ground_station_start_up_sequence_is_answered() {
+    let py = python("CBFLY_PYTHON", ".venv");
+    let json = fly(
+        14,
+        "pymavlink_gcs_startup",
+        script(&py, "pymavlink_gcs_startup.py", 14),
+    );
+    let params = &json["params"];
+    assert!(params["count"].as_u64().is_some_and(|n| n > 0), "{json}");
+    assert_eq!(params["count"], params["received"], "{json}");
+    for t in ["0", "1", "2"] {
+        assert!(
+            json["missions"][t]["count"].is_u64(),
+            "mission type {t}: {json}"
+        );
+    }
+}
+
+#[test]
+fn parameters_are_set_and_a_bad_one_refused_with_a_reason() {
+    let py = python("CBFLY_PYTHON", ".venv");
+    let json = fly(
+        15,
+        "pymavlink_params",
+        script(&py, "pymavlink_params.py", 15),
+    );
+    assert_eq!(
+        json["MIS_TAKEOFF_ALT"]["echo"].as_f64(),
+        Some(3.0),
+        "{json}"
+    );
+    assert_eq!(
+        json["CBF_DELTA"]["echo"].as_f64(),
+        json["CBF_DELTA"]["old"].as_f64(),
+        "{json}"
+    );
+}
+
+#[test]
+fn a_killed_offboard_client_leaves_the_vehicle_holding() {
+    let py = python("CBFLY_PYTHON", ".venv");
+    let json = fly(16, "offboard_loss", script(&py, "offboard_loss.py", 16));
+    let after = json["switched_after_s"].as_f64().expect("switched_after_s");
+    let limit = json["COM_OF_LOSS_T"].as_f64().unwrap_or(1.0) + 1.0;
+    assert!(after <= limit, "{json}");
+    assert!(
+        json["hover_max_speed_m_s"]
+            .as_f64()
+            .is_some_and(|v| v < 0.3),
+        "{json}"
+    );
+}
