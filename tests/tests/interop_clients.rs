@@ -13,7 +13,8 @@
 //!   link), `pymavlink_params.py` (a parameter set and a refused one), `offboard_loss.py`
 //!   (the client dies in OFFBOARD: the vehicle holds).
 //!
-//! The sitl is built in release (`cargo build --release -p cbfly-sim`, once): it is paced by
+//! `CBFLY_INTEROP_SCENARIO` (a scenario file) and `CBFLY_INTEROP_SPEED` (default 2) change
+//! what the sitl flies and how fast. The sitl is built in release (`cargo build --release -p cbfly-sim`, once): it is paced by
 //! the wall clock, and a debug firmware cannot keep up. `scripts/setup-python` makes both
 //! Python environments. The sitls run one at a time (two cores run one lockstep sitl at
 //! speed 2, not seven); each test has its own instance, so ports never collide with another
@@ -112,8 +113,15 @@ impl Sitl {
         let exe = cargo_bin("cbfly-sim", "cbfly-sim", true);
         let log = log_dir().join(format!("sitl-{instance}.log"));
         let err = std::fs::File::create(&log).expect("sitl log");
-        let mut child = Command::new(&exe)
-            .args(["sitl", "--instance", &instance.to_string(), "--speed", "2"])
+        let mut cmd = Command::new(&exe);
+        cmd.arg("sitl");
+        // A scenario other than the sitl's default, e.g. a lighter one on a slow machine.
+        if let Some(scenario) = std::env::var_os("CBFLY_INTEROP_SCENARIO") {
+            cmd.arg(scenario);
+        }
+        let speed = std::env::var("CBFLY_INTEROP_SPEED").unwrap_or_else(|_| "2".into());
+        let mut child = cmd
+            .args(["--instance", &instance.to_string(), "--speed", &speed])
             .current_dir(workspace_root())
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
