@@ -399,9 +399,9 @@ class Link:
             raise AssertionError(f"fence upload refused: MISSION_ACK type {m.type}")
 
     def start_offboard(self, hold):
-        """Streams a hold setpoint ≥ 0.5 s, then DO_SET_MODE OFFBOARD."""
+        """Streams a hold setpoint for 1 s (≥ 0.5 s), then DO_SET_MODE OFFBOARD."""
         self.setpoint = ("pos", hold)
-        self.pump(0.7)
+        self.pump(1.0)
         self.command_ok(self.mav_mod.MAV_CMD_DO_SET_MODE, (1, 6, 0))
         self.wait_state("OFFBOARD in the HEARTBEAT", lambda: self.custom_mode == MODE_OFFBOARD,
                         5.0)

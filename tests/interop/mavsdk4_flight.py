@@ -90,7 +90,7 @@ def main():
         p = last["pv"].position
         alt = p.down_m
         offboard.set_position_ned(PositionNedYaw(p.north_m, p.east_m, alt, 0.0))
-        time.sleep(0.6)
+        time.sleep(1.0)
         offboard.start()
         poll("flight mode OFFBOARD", lambda: telemetry.flight_mode() == FlightMode.OFFBOARD, 5.0)
         goal = (home_ne[0] + c.GOAL_NE[0], home_ne[1] + c.GOAL_NE[1])

@@ -89,7 +89,7 @@ async def fly(args, result, state):
         p = latest["pv"].position
         alt = p.down_m
         await drone.offboard.set_position_ned(PositionNedYaw(p.north_m, p.east_m, alt, 0.0))
-        await asyncio.sleep(0.6)
+        await asyncio.sleep(1.0)
         await drone.offboard.start()
         await until("flight mode OFFBOARD", lambda: latest["mode"] == FlightMode.OFFBOARD, 5.0)
         goal = (home_ne[0] + c.GOAL_NE[0], home_ne[1] + c.GOAL_NE[1])

@@ -422,7 +422,7 @@ fn fly(
     let here = link.state.position.unwrap_or(home);
     let altitude = here[2];
     *setpoint.lock().unwrap() = Some(Setpoint::Position(here));
-    let _ = link.wait_until("", Duration::from_millis(600), |_| false);
+    let _ = link.wait_until("", Duration::from_secs(1), |_| false);
     link.command(
         mav::MavCmd::MAV_CMD_DO_SET_MODE,
         [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0],
