@@ -10,10 +10,10 @@ ground-station link (we send to udp 127.0.0.1:18570+N, the autopilot answers the
 4. PARAM_REQUEST_LIST: the full set — every param_index 0..param_count-1 exactly once (names
    unique), one param_count throughout, one param_type encoding per parameter and only
    MAVLink's types, values finite; lost ones re-read by index, as QGroundControl does;
-5. NAMED_VALUE_FLOAT CBF_H and CBF_OBS (the barrier's live values) stream;
-6. MISSION_REQUEST_LIST for mission types 0 (mission), 1 (fence), 2 (rally): each answered
+5. MISSION_REQUEST_LIST for mission types 0 (mission), 1 (fence), 2 (rally): each answered
    with a MISSION_COUNT of that type; a fence with items is downloaded in full
-   (MISSION_REQUEST_INT per item, MISSION_ITEM_INT back, MISSION_ACK to finish).
+   (MISSION_REQUEST_INT per item, MISSION_ITEM_INT back, MISSION_ACK to finish);
+6. NAMED_VALUE_FLOAT CBF_H and CBF_OBS (the barrier's live values) stream.
 
 Prints one JSON line.
 """
@@ -199,20 +199,6 @@ def main():
                   "CBF_DELTA1"):
             result["params"][n] = next((v for (nm, _, v) in seen.values() if nm == n), None)
 
-        # The barrier's live values (NAMED_VALUE_FLOAT, 10 Hz on this link).
-        named = {}
-        link.hooks.append(lambda m: named.setdefault(m.name, m.value)
-                          if m.get_type() == "NAMED_VALUE_FLOAT" else None)
-        try:
-            link.wait_state("NAMED_VALUE_FLOAT CBF_H and CBF_OBS",
-                            lambda: {"CBF_H", "CBF_OBS"} <= set(named), 5.0)
-        except TimeoutError:
-            pass
-        link.hooks.pop()
-        result["named_value_float"] = named
-        if not {"CBF_H", "CBF_OBS"} <= set(named):
-            raise AssertionError(f"NAMED_VALUE_FLOAT CBF_H and CBF_OBS expected, got {named}")
-
         # Missions: plan, fence, rally.
         result["missions"] = {}
         for mt in (mm.MAV_MISSION_TYPE_MISSION, mm.MAV_MISSION_TYPE_FENCE,
@@ -227,6 +213,20 @@ def main():
                 # Close the transaction politely, as QGroundControl does after reading.
                 entry["items"] = download(link, mt, count)
             result["missions"][str(mt)] = entry
+        # The barrier's live values (NAMED_VALUE_FLOAT, 10 Hz on this link).
+        named = {}
+        link.hooks.append(lambda m: named.setdefault(m.name, m.value)
+                          if m.get_type() == "NAMED_VALUE_FLOAT" else None)
+        try:
+            link.wait_state("NAMED_VALUE_FLOAT CBF_H and CBF_OBS",
+                            lambda: {"CBF_H", "CBF_OBS"} <= set(named), 5.0)
+        except TimeoutError:
+            pass
+        link.hooks.pop()
+        result["named_value_float"] = named
+        if not {"CBF_H", "CBF_OBS"} <= set(named):
+            raise AssertionError(f"NAMED_VALUE_FLOAT CBF_H and CBF_OBS expected, got {named}")
+
         result["ok"] = True
     except Exception as e:  # noqa: BLE001 - every failure ends in the JSON line
         result["error"] = f"{type(e).__name__}: {e}"
