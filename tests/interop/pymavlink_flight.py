@@ -4,8 +4,10 @@ connect, wait for health and home, arm, take off, upload an exclusion circle acr
 (MISSION_ITEM_INT frame GLOBAL_INT), stream a position setpoint behind the circle, then a
 velocity setpoint back towards it, land, wait for the disarm. Asserts from its own
 LOCAL_POSITION_NED that the vehicle never entered the circle, reached the goal and tracked
-the velocity where the circle was out of the way. Prints one JSON line.
+the velocity where the circle was out of the way; and that the barrier's NAMED_VALUE_FLOAT
+CBF_H / CBF_OBS stream once asked for (SET_MESSAGE_INTERVAL). Prints one JSON line.
 """
+import math
 import time
 
 import _common as c
@@ -36,6 +38,21 @@ def main():
                           else None)
         c.log("fence uploaded at", centre_deg)
 
+        # The barrier's live values, off by default on this link: 10 Hz.
+        named = {}
+
+        def on_named(m):
+            if m.get_type() == "NAMED_VALUE_FLOAT":
+                if m.name == "CBF_H":
+                    named["CBF_H"] = min(named.get("CBF_H", math.inf), m.value)
+                else:
+                    named.setdefault(m.name, set()).add(m.value)
+
+        link.hooks.append(on_named)
+        r = link.command(link.mav_mod.MAV_CMD_SET_MESSAGE_INTERVAL, (251, 100000))
+        if r != 0:
+            raise AssertionError(f"SET_MESSAGE_INTERVAL NAMED_VALUE_FLOAT 10 Hz: result {r}")
+
         alt = link.pos[2]
         link.start_offboard(link.pos)
         goal = (home_ne[0] + c.GOAL_NE[0], home_ne[1] + c.GOAL_NE[1], alt)
@@ -52,6 +69,8 @@ def main():
         link.setpoint = ("vel", c.VELOCITY_NED)
         link.wait_state("the end of the velocity phase", lambda: track.done, c.VELOCITY_MAX_S + 5.0)
         result.update(track.summary())
+        result["named_value_float"] = {k: (sorted(v) if isinstance(v, set) else v)
+                                       for k, v in named.items()}
         result["velocity_tracked"] = track.ok()
         if link.custom_mode != c.MODE_OFFBOARD:
             raise AssertionError(f"left OFFBOARD during the flight: custom_mode {link.custom_mode}")
@@ -60,6 +79,9 @@ def main():
         link.land_and_disarm()
         result["disarmed"] = True
         result["landed_state"] = link.landed_state
+        if not {"CBF_H", "CBF_OBS"} <= set(named):
+            raise AssertionError(f"NAMED_VALUE_FLOAT CBF_H and CBF_OBS expected in flight "
+                                 f"(SET_MESSAGE_INTERVAL 251 at 10 Hz), got {sorted(named)}")
         if not fence.outside():
             raise AssertionError(f"entered the exclusion circle: {fence.min_distance:.3f} m "
                                  f"from its centre, radius {fence.radius} m")

@@ -13,7 +13,7 @@ ground-station link (we send to udp 127.0.0.1:18570+N, the autopilot answers the
 5. MISSION_REQUEST_LIST for mission types 0 (mission), 1 (fence), 2 (rally): each answered
    with a MISSION_COUNT of that type; a fence with items is downloaded in full
    (MISSION_REQUEST_INT per item, MISSION_ITEM_INT back, MISSION_ACK to finish);
-6. NAMED_VALUE_FLOAT CBF_H and CBF_OBS (the barrier's live values) stream.
+6. NAMED_VALUE_FLOAT on the ground: recorded (the barrier's values stream in flight).
 
 Prints one JSON line.
 """
@@ -213,20 +213,15 @@ def main():
                 # Close the transaction politely, as QGroundControl does after reading.
                 entry["items"] = download(link, mt, count)
             result["missions"][str(mt)] = entry
-        # The barrier's live values (NAMED_VALUE_FLOAT, 10 Hz on this link).
+        # The barrier's live values (NAMED_VALUE_FLOAT, 10 Hz on this link while a controller
+        # runs: none is expected on the ground, so they are only recorded here;
+        # pymavlink_flight.py checks them in flight).
         named = {}
         link.hooks.append(lambda m: named.setdefault(m.name, m.value)
                           if m.get_type() == "NAMED_VALUE_FLOAT" else None)
-        try:
-            link.wait_state("NAMED_VALUE_FLOAT CBF_H and CBF_OBS",
-                            lambda: {"CBF_H", "CBF_OBS"} <= set(named), 5.0)
-        except TimeoutError:
-            pass
+        link.pump(1.0)
         link.hooks.pop()
-        result["named_value_float"] = named
-        if not {"CBF_H", "CBF_OBS"} <= set(named):
-            raise AssertionError(f"NAMED_VALUE_FLOAT CBF_H and CBF_OBS expected, got {named}")
-
+        result["named_value_float_on_ground"] = named
         result["ok"] = True
     except Exception as e:  # noqa: BLE001 - every failure ends in the JSON line
         result["error"] = f"{type(e).__name__}: {e}"
