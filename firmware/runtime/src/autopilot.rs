@@ -170,9 +170,10 @@ impl FlightEvents {
     }
 }
 
-/// The land detector: the vehicle is down once it has been slow with little thrust for
-/// [`LAND_TIME_S`]; it has left the ground once it is [`LIFTOFF_M`] above where it stood or
-/// moving.
+/// The land detector: the vehicle is down once it has been slow for [`LAND_TIME_S`] with
+/// little thrust (below 70 % of hover) or unable to follow a reference more than
+/// [`GROUND_LAG_M`] below it (the ground holds it); it has left the ground once it is
+/// [`LIFTOFF_M`] above where it stood or moving.
 #[derive(Debug, Clone, Copy, Default)]
 struct LandDetector {
     ground_z_m: f32,
@@ -183,16 +184,26 @@ struct LandDetector {
 pub const LAND_TIME_S: f32 = 0.5;
 /// The height above its ground at which a vehicle counts as airborne \[m\].
 pub const LIFTOFF_M: f32 = 0.3;
+/// How far the reference may be below a vehicle that does not descend before the ground is
+/// taken to hold it \[m\].
+pub const GROUND_LAG_M: f32 = 1.0;
 
 impl LandDetector {
-    fn on_ground(&mut self, landed: bool, s: &BodyState, thrust_ratio: f32, dt_s: f32) -> bool {
+    fn on_ground(
+        &mut self,
+        landed: bool,
+        s: &BodyState,
+        thrust_ratio: f32,
+        ref_below_m: f32,
+        dt_s: f32,
+    ) -> bool {
         let speed = s.vel_ned_m_s.norm();
         if landed {
             self.slow_s = 0.0;
             return self.ground_z_m - s.pos_ned_m.z < LIFTOFF_M && speed < 0.5;
         }
         let low_thrust = !thrust_ratio.is_finite() || thrust_ratio < 0.7;
-        if speed < 0.25 && low_thrust {
+        if speed < 0.25 && (low_thrust || ref_below_m > GROUND_LAG_M) {
             self.slow_s += dt_s;
         } else {
             self.slow_s = 0.0;
@@ -525,8 +536,9 @@ impl Autopilot {
                 // Stamped on the tick clock, the clock the tick expires reports against.
                 if let Some(m) = frame.decode::<ObstacleDistance3d>() {
                     let c = Vector3::new(m.x, m.y, m.z);
+                    // (A sphere's class never changes the certification: no pre-arm re-check.)
                     match self.obstacles.report(m.obstacle_id, m.frame, c, now_us) {
-                        Ok(()) => self.prearm_dirty = true,
+                        Ok(()) => {}
                         Err(e) => {
                             self.stats.bad_obstacles += 1;
                             if e == crate::obstacles::ObstacleError::Full {
@@ -878,6 +890,15 @@ impl Autopilot {
         let Some(g) = self.guidance.as_mut() else {
             return;
         };
+        // A new mode starts from where the vehicle is, not from where the reference was: a
+        // reference the barrier held the vehicle away from (inside a fence circle, say) would
+        // otherwise be held or landed on.
+        if self.applied_mode.is_some() {
+            let mut here =
+                ReferenceSample::at_rest(s.pos_ned_m, heading_rad(&s.rotation().into_inner()));
+            here.vel_ned_m_s = s.vel_ned_m_s;
+            let _ = g.restart(&here);
+        }
         let p = &self.params;
         match self.commander.mode {
             Mode::Hold => g.set_target(Target::Brake, YawTarget::Keep),
@@ -901,7 +922,6 @@ impl Autopilot {
             }
             Mode::Mission => {}
         }
-        let _ = s;
         self.applied_mode = Some(self.commander.mode);
     }
 
@@ -1041,9 +1061,17 @@ impl Autopilot {
             } else {
                 0.0
             };
-            self.on_ground =
-                self.land
-                    .on_ground(self.commander.landed, &s.body, thrust_ratio, dt_s);
+            let ref_below_m = match (&self.last_reference, ran) {
+                (Some(r), true) => r.pos_ned_m.z - s.body.pos_ned_m.z,
+                _ => 0.0,
+            };
+            self.on_ground = self.land.on_ground(
+                self.commander.landed,
+                &s.body,
+                thrust_ratio,
+                ref_below_m,
+                dt_s,
+            );
             self.takeoff_reached = (s.body.pos_ned_m.z - self.takeoff_z_m).abs() < 0.2;
         }
         if !ran {
