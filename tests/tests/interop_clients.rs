@@ -14,12 +14,13 @@
 //!   (the client dies in OFFBOARD: the vehicle holds).
 //!
 //! `CBFLY_INTEROP_SCENARIO` (a scenario file) and `CBFLY_INTEROP_SPEED` (default 2) change
-//! what the sitl flies and how fast. The sitl is built in release (`cargo build --release -p cbfly-sim`, once): it is paced by
-//! the wall clock, and a debug firmware cannot keep up. `scripts/setup-python` makes both
-//! Python environments. The sitls run one at a time (two cores run one lockstep sitl at
-//! speed 2, not seven); each test has its own instance, so ports never collide with another
-//! run either. Logs of every run (the sitl's and the client's stderr) are kept under the
-//! test's temporary directory.
+//! what the sitl flies and how fast. The sitl is built in release (`cargo build --release -p
+//! cbfly-sim`, once): it is paced by the wall clock, and a debug firmware cannot keep up.
+//! `scripts/setup-python` makes both Python environments. The sitls run one at a time (two
+//! cores run one lockstep sitl at speed 2, not seven); each test has its own instance
+//! (20..26: the offboard ports 14560..14566 stay clear of 14550, where every instance's
+//! ground-station link sends). Logs of every run (the sitl's and the client's stderr) are
+//! kept under the test's temporary directory.
 
 use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
@@ -296,7 +297,7 @@ fn check_flight(name: &str, json: &Value) {
 #[test]
 fn rust_mavlink_client_flies_the_fenced_offboard_mission() {
     let exe = cargo_bin("cbfly-rust-offboard", "cbfly-rust-offboard", false);
-    let instance = 10;
+    let instance = 20;
     let mut cmd = Command::new(exe);
     cmd.args(["--port", &(14540 + instance).to_string()])
         .args(["--timeout", &CLIENT_TIMEOUT_S.to_string()]);
@@ -308,9 +309,9 @@ fn rust_mavlink_client_flies_the_fenced_offboard_mission() {
 fn pymavlink_flies_the_fenced_offboard_mission() {
     let py = python("CBFLY_PYTHON", ".venv");
     let json = fly(
-        11,
+        21,
         "pymavlink_flight",
-        script(&py, "pymavlink_flight.py", 11),
+        script(&py, "pymavlink_flight.py", 21),
     );
     check_flight("pymavlink_flight", &json);
 }
@@ -318,14 +319,14 @@ fn pymavlink_flies_the_fenced_offboard_mission() {
 #[test]
 fn mavsdk3_grpc_flies_the_fenced_offboard_mission() {
     let py = python("CBFLY_PYTHON_MAVSDK3", ".venv-mavsdk3");
-    let json = fly(12, "mavsdk_flight", script(&py, "mavsdk_flight.py", 12));
+    let json = fly(22, "mavsdk_flight", script(&py, "mavsdk_flight.py", 22));
     check_flight("mavsdk_flight", &json);
 }
 
 #[test]
 fn mavsdk4_native_flies_the_fenced_offboard_mission() {
     let py = python("CBFLY_PYTHON", ".venv");
-    let json = fly(13, "mavsdk4_flight", script(&py, "mavsdk4_flight.py", 13));
+    let json = fly(23, "mavsdk4_flight", script(&py, "mavsdk4_flight.py", 23));
     check_flight("mavsdk4_flight", &json);
 }
 
@@ -333,9 +334,9 @@ fn mavsdk4_native_flies_the_fenced_offboard_mission() {
 fn ground_station_start_up_sequence_is_answered() {
     let py = python("CBFLY_PYTHON", ".venv");
     let json = fly(
-        14,
+        24,
         "pymavlink_gcs_startup",
-        script(&py, "pymavlink_gcs_startup.py", 14),
+        script(&py, "pymavlink_gcs_startup.py", 24),
     );
     let params = &json["params"];
     assert!(params["count"].as_u64().is_some_and(|n| n > 0), "{json}");
@@ -352,9 +353,9 @@ fn ground_station_start_up_sequence_is_answered() {
 fn parameters_are_set_and_a_bad_one_refused_with_a_reason() {
     let py = python("CBFLY_PYTHON", ".venv");
     let json = fly(
-        15,
+        25,
         "pymavlink_params",
-        script(&py, "pymavlink_params.py", 15),
+        script(&py, "pymavlink_params.py", 25),
     );
     assert_eq!(
         json["MIS_TAKEOFF_ALT"]["echo"].as_f64(),
@@ -371,7 +372,7 @@ fn parameters_are_set_and_a_bad_one_refused_with_a_reason() {
 #[test]
 fn a_killed_offboard_client_leaves_the_vehicle_holding() {
     let py = python("CBFLY_PYTHON", ".venv");
-    let json = fly(16, "offboard_loss", script(&py, "offboard_loss.py", 16));
+    let json = fly(26, "offboard_loss", script(&py, "offboard_loss.py", 26));
     let after = json["switched_after_s"].as_f64().expect("switched_after_s");
     let limit = json["COM_OF_LOSS_T"].as_f64().unwrap_or(1.0) + 1.0;
     assert!(after <= limit, "{json}");
