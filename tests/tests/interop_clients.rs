@@ -18,7 +18,7 @@
 //! cbfly-sim`, once): it is paced by the wall clock, and a debug firmware cannot keep up.
 //! `scripts/setup-python` makes both Python environments. The sitls run one at a time (two
 //! cores run one lockstep sitl at speed 2, not seven); each test has its own instance
-//! (20..26: the offboard ports 14560..14566 stay clear of 14550, where every instance's
+//! (20..27: the offboard ports 14560..14567 stay clear of 14550, where every instance's
 //! ground-station link sends). Logs of every run (the sitl's and the client's stderr) are
 //! kept under the test's temporary directory.
 
@@ -380,6 +380,26 @@ fn a_killed_offboard_client_leaves_the_vehicle_holding() {
         json["hover_max_speed_m_s"]
             .as_f64()
             .is_some_and(|v| v < 0.3),
+        "{json}"
+    );
+}
+
+#[test]
+fn a_fence_replaced_in_flight_takes_effect_at_once() {
+    let py = python("CBFLY_PYTHON", ".venv");
+    let json = fly(27, "fence_replace", script(&py, "fence_replace.py", 27));
+    let min = |k: &str| json[k]["min_fence_distance_m"].as_f64();
+    let radius = |k: &str| json[k]["fence_radius_m"].as_f64();
+    // Out of circle A while it was the fence, out of B once it replaced A.
+    for k in ["A_while_fenced", "B_after_replacement"] {
+        assert!(
+            matches!((min(k), radius(k)), (Some(m), Some(r)) if m >= r),
+            "{k}: {json}"
+        );
+    }
+    // Through A's old circle on the way back: A was gone.
+    assert!(
+        matches!((min("A_after_replacement"), radius("A_after_replacement")), (Some(m), Some(r)) if m < r),
         "{json}"
     );
 }
