@@ -18,7 +18,7 @@
 //! cbfly-sim`, once): it is paced by the wall clock, and a debug firmware cannot keep up.
 //! `scripts/setup-python` makes both Python environments. The sitls run one at a time (two
 //! cores run one lockstep sitl at speed 2, not seven); each test has its own instance
-//! (20..27: the offboard ports 14560..14567 stay clear of 14550, where every instance's
+//! (20..28: the offboard ports 14560..14568 stay clear of 14550, where every instance's
 //! ground-station link sends). Logs of every run (the sitl's and the client's stderr) are
 //! kept under the test's temporary directory.
 
@@ -400,6 +400,27 @@ fn a_fence_replaced_in_flight_takes_effect_at_once() {
     // Through A's old circle on the way back: A was gone.
     assert!(
         matches!((min("A_after_replacement"), radius("A_after_replacement")), (Some(m), Some(r)) if m < r),
+        "{json}"
+    );
+}
+
+#[test]
+fn a_setpoint_straight_behind_a_circle_stops_the_vehicle_and_reports_a_stall() {
+    let py = python("CBFLY_PYTHON", ".venv");
+    let json = fly(28, "fence_stall", script(&py, "fence_stall.py", 28));
+    // Outside the circle, stopped short of it, and the stall reported.
+    let (min, radius) = (
+        json["min_fence_distance_m"].as_f64(),
+        json["fence_radius_m"].as_f64(),
+    );
+    assert!(
+        matches!((min, radius), (Some(m), Some(r)) if m >= r),
+        "{json}"
+    );
+    assert!(
+        json["stall_text"]
+            .as_str()
+            .is_some_and(|t| t.starts_with("stall at obstacle 0")),
         "{json}"
     );
 }

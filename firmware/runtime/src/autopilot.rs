@@ -952,6 +952,9 @@ impl Autopilot {
                 let dt = 1.0 / self.params.get(Id::COM_RATE_HZ);
                 if !mission {
                     let limits = self.guidance_limits(&f);
+                    let mut m: heapless::String<50> = heapless::String::new();
+                    let _ = write!(m, "guided speed limit {:.2} m/s", limits.speed_xy_m_s);
+                    self.event(severity::INFO, &m);
                     let yaw = heading_rad(&s.rotation().into_inner());
                     let restart = self
                         .last_reference
@@ -1123,7 +1126,7 @@ impl Autopilot {
                     let err = self
                         .last_reference
                         .map_or(0.0, |r| (r.pos_ned_m - body.pos_ned_m).norm());
-                    g.step(err)
+                    g.step(&body.pos_ned_m, err)
                 }
                 None => ReferenceSample::at_rest(body.pos_ned_m, 0.0),
             },

@@ -159,29 +159,11 @@ impl Guidance {
         self.target
     }
 
-    /// The carrot's position \[m\].
-    pub fn carrot_pos_ned_m(&self) -> Vector3<f32> {
-        self.carrot_pos_ned_m
-    }
-
-    /// One step: moves the carrot (its speed limit scaled for a vehicle `tracking_error_m`
-    /// from the reference), then the filter; returns the reference sample.
-    pub fn step(&mut self, tracking_error_m: f32) -> ReferenceSample<f32> {
-        let l = self.limits;
+    /// The velocity the carrot would like to have, before the limits.
+    fn wanted_velocity(&self) -> Vector3<f32> {
+        let l = &self.limits;
         let dt = self.dt_s;
-        let lag = if tracking_error_m <= l.slow_error_m {
-            1.0
-        } else {
-            ((l.stop_error_m - tracking_error_m) / (l.stop_error_m - l.slow_error_m))
-                .clamp(0.0, 1.0)
-        };
-        let (vxy, vup, vdn) = (
-            l.speed_xy_m_s * lag,
-            l.speed_up_m_s * lag,
-            l.speed_down_m_s * lag,
-        );
-        let v = self.carrot_vel_ned_m_s;
-        let wanted = match self.target {
+        match self.target {
             Target::Brake => Vector3::zeros(),
             Target::Position {
                 pos_ned_m,
@@ -198,8 +180,41 @@ impl Guidance {
                 vel_ned_m_s + towards + Vector3::new(0.0, 0.0, sz.copysign(dz))
             }
             Target::Velocity(vel) => vel,
-            Target::Acceleration(acc) => v + acc * dt,
+            Target::Acceleration(acc) => self.carrot_vel_ned_m_s + acc * dt,
+        }
+    }
+
+    /// The carrot's position \[m\].
+    pub fn carrot_pos_ned_m(&self) -> Vector3<f32> {
+        self.carrot_pos_ned_m
+    }
+
+    /// One step with the vehicle at `vehicle_pos_ned_m` and `tracking_error_m` from the
+    /// reference: moves the carrot (its speed limit scaled for the tracking lag while it moves
+    /// away from the vehicle; towards it, never, so a carrot left ahead of a vehicle the
+    /// barrier stopped can always come back), then the filter; returns the reference sample.
+    pub fn step(
+        &mut self,
+        vehicle_pos_ned_m: &Vector3<f32>,
+        tracking_error_m: f32,
+    ) -> ReferenceSample<f32> {
+        let l = self.limits;
+        let dt = self.dt_s;
+        let ahead = self.carrot_pos_ned_m - vehicle_pos_ned_m;
+        let lag = if tracking_error_m <= l.slow_error_m || ahead.dot(&self.wanted_velocity()) < 0.0
+        {
+            1.0
+        } else {
+            ((l.stop_error_m - tracking_error_m) / (l.stop_error_m - l.slow_error_m))
+                .clamp(0.0, 1.0)
         };
+        let (vxy, vup, vdn) = (
+            l.speed_xy_m_s * lag,
+            l.speed_up_m_s * lag,
+            l.speed_down_m_s * lag,
+        );
+        let v = self.carrot_vel_ned_m_s;
+        let wanted = self.wanted_velocity();
         let xy = clip_norm(Vector3::new(wanted.x, wanted.y, 0.0), vxy);
         let wanted = Vector3::new(xy.x, xy.y, wanted.z.clamp(-vup, vdn));
         // The acceleration limit on the carrot's change of velocity.
@@ -261,9 +276,9 @@ mod tests {
             YawTarget::Heading(1.0),
         );
         let (mut vmax_xy, mut vmax_up, mut amax_xy) = (0.0f32, 0.0f32, 0.0f32);
-        let mut r = g.step(0.0);
+        let mut r = g.step(&Vector3::zeros(), 0.0);
         for _ in 0..20_000 {
-            r = g.step(0.0);
+            r = g.step(&Vector3::zeros(), 0.0);
             let v = r.vel_ned_m_s;
             vmax_xy = vmax_xy.max(libm::hypotf(v.x, v.y));
             vmax_up = vmax_up.max(-v.z);
@@ -287,9 +302,9 @@ mod tests {
             Target::Velocity(Vector3::new(5.0, 0.0, 0.0)),
             YawTarget::Keep,
         );
-        let mut r = g.step(0.0);
+        let mut r = g.step(&Vector3::zeros(), 0.0);
         for _ in 0..5_000 {
-            r = g.step(0.0);
+            r = g.step(&Vector3::zeros(), 0.0);
         }
         // Clipped to the horizontal limit, and the height held.
         assert!((r.vel_ned_m_s.x - 2.0).abs() < 1e-3, "{:?}", r.vel_ned_m_s);
@@ -297,7 +312,7 @@ mod tests {
         g.set_target(Target::Brake, YawTarget::Keep);
         let x_brake = r.pos_ned_m.x;
         for _ in 0..5_000 {
-            r = g.step(0.0);
+            r = g.step(&Vector3::zeros(), 0.0);
         }
         assert!(r.vel_ned_m_s.norm() < 1e-3);
         // Stopped past the braking point by about v²/2a plus the filter's lag 4v/λ.
@@ -313,18 +328,27 @@ mod tests {
             YawTarget::Keep,
         );
         for _ in 0..3_000 {
-            g.step(0.0);
+            g.step(&Vector3::zeros(), 0.0);
         }
         let before = g.carrot_pos_ned_m().x;
         // The vehicle 3 m behind: beyond stop_error_m, so the carrot brakes to a stop.
         for _ in 0..3_000 {
-            g.step(3.0);
+            g.step(&Vector3::zeros(), 3.0);
         }
         let mid = g.carrot_pos_ned_m().x;
         for _ in 0..1_000 {
-            g.step(3.0);
+            g.step(&Vector3::zeros(), 3.0);
         }
         assert!(mid > before);
         assert!((g.carrot_pos_ned_m().x - mid).abs() < 1e-4);
+        // Sent back towards the vehicle, the carrot moves whatever the lag.
+        g.set_target(
+            Target::Velocity(Vector3::new(-2.0, 0.0, 0.0)),
+            YawTarget::Keep,
+        );
+        for _ in 0..1_000 {
+            g.step(&Vector3::zeros(), 3.0);
+        }
+        assert!(g.carrot_pos_ned_m().x < mid - 0.5);
     }
 }
