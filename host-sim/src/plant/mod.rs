@@ -5,10 +5,12 @@
 //! - [`quadrotor::Quadrotor`]: the 6-DoF rigid-body quadrotor with PX4 quad-X rotors and
 //!   first-order motors, for Examples 3 and 4; input the four normalised motor commands.
 //! - [`rk4`]: the fixed-step classical Runge–Kutta step the last two use.
+//! - [`ground`]: the quadrotor's optional ground contact (SITL's landed start).
 
 use std::fmt;
 
 pub mod double_integrator;
+pub mod ground;
 pub mod quadrotor;
 pub mod rk4;
 pub mod unicycle;

@@ -36,9 +36,13 @@
 //! ([`super::rk4`]) followed by a renormalisation of q. RK4 is stable on the motor mode for
 //! dt < 2.78 τ_m and accurate for dt ≲ τ_m/5; substep ([`Quadrotor::step_n`]) when the control
 //! period is longer.
+//!
+//! Optionally ([`Quadrotor::with_ground`], off by default) a ground plane holds the vehicle
+//! after each step while the thrust does not exceed the weight ([`super::ground`]).
 
 use nalgebra::{Matrix3, Quaternion, SVector, UnitQuaternion, Vector3};
 
+use super::ground::{level_keeping_heading, GroundPlane};
 use super::rk4::rk4_step;
 
 /// The packed ODE state: p (3), v (3), q as (w, x, y, z) (4), ω (3), rotor speeds (4).
@@ -242,11 +246,12 @@ pub struct BodyWrench {
     pub torque_frd_n_m: Vector3<f64>,
 }
 
-/// The quadrotor plant: validated parameters and the cached J⁻¹.
+/// The quadrotor plant: validated parameters, the cached J⁻¹ and the ground, if any.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Quadrotor {
     params: QuadrotorParams,
     inertia_inv_frd: Matrix3<f64>,
+    ground: Option<GroundPlane>,
 }
 
 impl Default for Quadrotor {
@@ -267,7 +272,63 @@ impl Quadrotor {
         Ok(Self {
             params,
             inertia_inv_frd,
+            ground: None,
         })
+    }
+
+    /// The same plant standing on `ground` ([`super::ground`]): held by it after each step
+    /// while the thrust does not exceed the weight.
+    pub fn with_ground(mut self, ground: GroundPlane) -> Self {
+        self.ground = Some(ground);
+        self
+    }
+
+    /// The ground plane, if the plant has one.
+    pub fn ground(&self) -> Option<&GroundPlane> {
+        self.ground.as_ref()
+    }
+
+    /// Whether the ground holds `state` with the rotors at `rotor_speed_rad_s`: on it, not
+    /// rising, and the net vertical force pressing it down ([`super::ground`]).
+    pub fn on_ground(&self, state: &QuadrotorState, rotor_speed_rad_s: &[f64; 4]) -> bool {
+        let Some(g) = &self.ground else {
+            return false;
+        };
+        let z = state.pos_ned_m.z;
+        if !g.touches(z) {
+            return false;
+        }
+        let rot = state.world_from_body.to_rotation_matrix();
+        let thrust = self.wrench(rotor_speed_rad_s).thrust_n;
+        let a = self.acceleration(&state.vel_ned_m_s, rot.matrix(), thrust);
+        g.holds(z, state.vel_ned_m_s.z, a.z)
+    }
+
+    /// The ground's answer to a free-flight step that ended in `state` (module header of
+    /// [`super::ground`]).
+    fn touch_ground(&self, mut state: QuadrotorState) -> QuadrotorState {
+        let Some(g) = &self.ground else {
+            return state;
+        };
+        if !g.touches(state.pos_ned_m.z) {
+            return state;
+        }
+        state.pos_ned_m.z = g.z_ned_m;
+        let level = level_keeping_heading(&state.world_from_body);
+        let thrust = self.wrench(&state.rotor_speed_rad_s).thrust_n;
+        let a = self.acceleration(
+            &Vector3::zeros(),
+            level.to_rotation_matrix().matrix(),
+            thrust,
+        );
+        if a.z >= 0.0 {
+            state.vel_ned_m_s = Vector3::zeros();
+            state.rate_frd_rad_s = Vector3::zeros();
+            state.world_from_body = level;
+        } else {
+            state.vel_ned_m_s.z = state.vel_ned_m_s.z.min(0.0);
+        }
+        state
     }
 
     /// The parameters.
@@ -374,13 +435,20 @@ impl Quadrotor {
         } else {
             state.rotor_speed_rad_s
         };
-        self.rates(
+        let mut d = self.rates(
             &state.vel_ned_m_s,
             state.world_from_body.quaternion(),
             &state.rate_frd_rad_s,
             &speeds,
             &targets,
-        )
+        );
+        if self.on_ground(state, &speeds) {
+            d.pos_dot_ned_m_s = Vector3::zeros();
+            d.vel_dot_ned_m_s2 = Vector3::zeros();
+            d.quat_dot = Quaternion::new(0.0, 0.0, 0.0, 0.0);
+            d.rate_dot_frd_rad_s2 = Vector3::zeros();
+        }
+        d
     }
 
     fn packed_rates(&self, x: &Packed, targets: &[f64; 4]) -> Packed {
@@ -402,8 +470,8 @@ impl Quadrotor {
     }
 
     /// The state after `dt_s` seconds with `motor_commands` held: one RK4 step of the full ODE,
-    /// then q renormalised. With ideal motors the rotor speeds jump to the targets at the start
-    /// of the step.
+    /// then q renormalised (and, with a ground, the ground's answer). With ideal motors the
+    /// rotor speeds jump to the targets at the start of the step.
     pub fn step(
         &self,
         state: &QuadrotorState,
@@ -416,7 +484,7 @@ impl Quadrotor {
             x.fixed_rows_mut::<4>(13).copy_from_slice(&targets);
         }
         let x = rk4_step(|x: &Packed| self.packed_rates(x, &targets), &x, dt_s);
-        QuadrotorState::unpack(&x)
+        self.touch_ground(QuadrotorState::unpack(&x))
     }
 
     /// `substeps` ≥ 1 RK4 steps of `dt_s / substeps` with `motor_commands` held over all of
@@ -434,8 +502,11 @@ impl Quadrotor {
     }
 
     /// The state's acceleration v̇, world NED \[m/s²\], from its rotor speeds (with ideal motors,
-    /// those the last step set).
+    /// those the last step set); 0 while the ground holds it.
     pub fn acceleration_ned_m_s2(&self, state: &QuadrotorState) -> Vector3<f64> {
+        if self.on_ground(state, &state.rotor_speed_rad_s) {
+            return Vector3::zeros();
+        }
         let rot = state.world_from_body.to_rotation_matrix();
         let thrust = self.wrench(&state.rotor_speed_rad_s).thrust_n;
         self.acceleration(&state.vel_ned_m_s, rot.matrix(), thrust)
@@ -457,6 +528,14 @@ impl Quadrotor {
         } else {
             state.rotor_speed_rad_s
         };
+        if self.on_ground(state, &speeds) {
+            return [
+                state.pos_ned_m,
+                state.vel_ned_m_s,
+                Vector3::zeros(),
+                Vector3::zeros(),
+            ];
+        }
         let p = &self.params;
         let thrust = self.wrench(&speeds).thrust_n;
         let thrust_rate: f64 = (0..4)
@@ -473,7 +552,7 @@ impl Quadrotor {
     }
 
     /// What an ideal accelerometer at the centre of mass reads, v̇ − g e₃, in world NED
-    /// \[m/s²\] (−g e₃ at hover, 0 in free fall).
+    /// \[m/s²\] (−g e₃ at hover and resting on the ground, 0 in free fall).
     pub fn specific_force_ned_m_s2(&self, state: &QuadrotorState) -> Vector3<f64> {
         self.acceleration_ned_m_s2(state) - Vector3::new(0.0, 0.0, self.params.gravity_m_s2)
     }
@@ -523,6 +602,111 @@ mod tests {
         let mut p = QuadrotorParams::default();
         f(&mut p);
         Quadrotor::new(p).unwrap()
+    }
+
+    fn grounded(f: impl FnOnce(&mut QuadrotorParams)) -> Quadrotor {
+        with(f).with_ground(GroundPlane::HOME)
+    }
+
+    #[test]
+    fn on_the_ground_with_the_motors_off_it_stays_put() {
+        let plant = grounded(|_| {});
+        let start = QuadrotorState::at_rest(Vector3::zeros());
+        let s = run(&plant, start, &[0.0; 4], 3000, DT);
+        assert_eq!(s.pos_ned_m, Vector3::zeros());
+        assert_eq!(s.vel_ned_m_s, Vector3::zeros());
+        assert_eq!(s.rate_frd_rad_s, Vector3::zeros());
+        // The accelerometer reads the normal force, as at hover.
+        let f = plant.specific_force_frd_m_s2(&s);
+        assert!((f - Vector3::new(0.0, 0.0, -9.80665)).norm() < 1e-12, "{f}");
+        assert_eq!(plant.acceleration_ned_m_s2(&s), Vector3::zeros());
+        assert_eq!(plant.true_chain(&s, &[0.0; 4])[2], Vector3::zeros());
+    }
+
+    #[test]
+    fn without_a_ground_it_falls_through_the_origin() {
+        let plant = Quadrotor::default();
+        assert!(plant.ground().is_none());
+        let s = run(
+            &plant,
+            QuadrotorState::at_rest(Vector3::zeros()),
+            &[0.0; 4],
+            1000,
+            DT,
+        );
+        assert!((s.pos_ned_m.z - 0.5 * 9.80665).abs() < 1e-9);
+    }
+
+    #[test]
+    fn at_hover_thrust_it_stays_on_the_ground() {
+        for tau in [0.02, 0.0] {
+            let plant = grounded(|p| p.motor_time_constant_s = tau);
+            let u = [plant.params().hover_command(); 4];
+            // From stopped rotors (they spool up to hover) and from rotors already at hover.
+            for start in [
+                QuadrotorState::at_rest(Vector3::zeros()),
+                plant.hover_state(Vector3::zeros(), 0.4),
+            ] {
+                let s = run(&plant, start, &u, 5000, DT);
+                assert!(s.pos_ned_m.norm() < 1e-9, "τ_m = {tau}: {}", s.pos_ned_m);
+                assert!(
+                    s.vel_ned_m_s.norm() < 1e-9,
+                    "τ_m = {tau}: {}",
+                    s.vel_ned_m_s
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn above_hover_thrust_it_lifts_off_and_climbs() {
+        let plant = grounded(|_| {});
+        let u = [1.1 * plant.params().hover_command(); 4];
+        let s = run(
+            &plant,
+            QuadrotorState::at_rest(Vector3::zeros()),
+            &u,
+            2000,
+            DT,
+        );
+        // (1.21 − 1) g ≈ 2.06 m/s² up, less the motors' spool-up: well over a metre in 2 s.
+        assert!(s.pos_ned_m.z < -1.0, "{}", s.pos_ned_m);
+        assert!(s.vel_ned_m_s.z < -1.0, "{}", s.vel_ned_m_s);
+        assert!(s.pos_ned_m.xy().norm() < 1e-12);
+    }
+
+    #[test]
+    fn dropped_from_a_metre_it_lands_and_stops() {
+        let plant = grounded(|_| {});
+        let mut start = QuadrotorState::at_rest(Vector3::new(2.0, -1.0, -1.0));
+        // Drifting east, tilted and turning: it lands level with its heading, and sticks.
+        start.vel_ned_m_s = Vector3::new(0.0, 0.5, 0.0);
+        start.world_from_body = UnitQuaternion::from_euler_angles(0.1, 0.05, 0.7);
+        start.rate_frd_rad_s = Vector3::new(0.0, 0.0, 0.2);
+        let mut s = start;
+        let mut landed_at = None;
+        for k in 1..=2000 {
+            s = plant.step(&s, &[0.0; 4], DT);
+            if landed_at.is_none() && s.pos_ned_m.z >= 0.0 {
+                landed_at = Some(k as f64 * DT);
+            }
+        }
+        // Free fall from 1 m: √(2/g) = 0.4516 s.
+        let t = landed_at.expect("it lands");
+        assert!(
+            (t - (2.0 / 9.80665f64).sqrt()).abs() < 2e-3,
+            "landed at {t} s"
+        );
+        assert_eq!(s.pos_ned_m.z, 0.0);
+        assert_eq!(s.vel_ned_m_s, Vector3::zeros());
+        assert_eq!(s.rate_frd_rad_s, Vector3::zeros());
+        let (roll, pitch, _) = s.world_from_body.euler_angles();
+        assert!(roll.abs() < 1e-12 && pitch.abs() < 1e-12);
+        // It slid no further than it drifted in the air (0.5 m/s for 0.45 s).
+        let east = s.pos_ned_m.y - start.pos_ned_m.y;
+        assert!((east - 0.5 * t).abs() < 2e-3, "{east}");
+        let later = run(&plant, s, &[0.0; 4], 1000, DT);
+        assert_eq!(later.pos_ned_m, s.pos_ned_m);
     }
 
     #[test]
