@@ -8,7 +8,6 @@ use std::path::{Path, PathBuf};
 
 use crate::closed_loop::Record;
 use crate::scenario::Scenario;
-use crate::summary::Summary;
 use crate::svg::{Figure, Panel};
 
 /// The header of trajectory.csv.
@@ -200,12 +199,13 @@ pub fn figure(scenario: &Scenario, records: &[Record]) -> Figure {
     }
 }
 
-/// Writes the run's files into `dir` (created if needed).
-pub fn write_run(
+/// Writes the run's files into `dir` (created if needed). `summary` is a [`crate::summary::Summary`], or
+/// what `cbfly-sim sitl` makes of one (its JSON with the figures it did not measure as null).
+pub fn write_run<S: serde::Serialize + ?Sized>(
     dir: &Path,
     scenario: &Scenario,
     records: &[Record],
-    summary: &Summary,
+    summary: &S,
 ) -> io::Result<OutputFiles> {
     std::fs::create_dir_all(dir)?;
     let files = OutputFiles {

@@ -139,55 +139,111 @@ pub const STALL_ERROR_M: f64 = 0.25;
 
 /// Computes the summary of `records` (one per tick) of `scenario`.
 pub fn summarize(scenario: &Scenario, records: &[Record], wall_time_s: f64) -> Summary {
-    let dt = scenario.dt_s;
-    let settle = scenario.file.evaluation.settle_s;
-    let band = scenario.file.barrier.blend_band_m2.max(0.0);
-    let mut s = Summary {
-        scenario: scenario.name().to_string(),
-        airframe: scenario.airframe.name().to_string(),
-        transport: "inproc".into(),
-        duration_s: records.last().map_or(0.0, |r| r.t_s),
-        ticks: records.len(),
-        dt_s: dt,
-        min_obstacle_distance_m: f64::INFINITY,
-        min_surface_distance_m: f64::INFINITY,
-        min_barrier_value: f64::INFINITY,
-        min_h_minus_delta1_m2: f64::INFINITY,
-        min_guaranteed_distance_m: f64::INFINITY,
-        collisions: 0,
-        tracking_rmse_m: 0.0,
-        tracking_rmse_clear_m: 0.0,
-        tracking_error_clear_max_m: 0.0,
-        clear_s: 0.0,
-        filter_active_s: 0.0,
-        nominal_limited_s: 0.0,
-        saturated_s: 0.0,
-        stall_s: 0.0,
-        max_tilt_deg: 0.0,
-        deadline_misses: 0,
-        link_errors: 0,
-        firmware: None,
-        error: None,
-        wall_time_s,
-        realtime_factor: 0.0,
-        min_true_barrier_value: f64::INFINITY,
-        certified_speed_m_s: None,
-        certified_limit: None,
-        governor_slowed_s: 0.0,
-        reference_time_lost_s: 0.0,
-        envelope_left_s: 0.0,
-        warnings: scenario.warnings.clone(),
-    };
-    if let Some(c) = scenario.safety.certificate {
-        if c.limit != cbfly_core::barrier::CertLimit::SearchBound {
-            s.certified_speed_m_s = Some(c.speed_m_s);
-            s.certified_limit = Some(c.limit.reason().to_string());
+    let mut acc = Accumulator::new(scenario);
+    for r in records {
+        acc.push(r);
+    }
+    acc.finish(wall_time_s)
+}
+
+/// The summary built one record at a time, in constant memory: what [`summarize`] folds over
+/// a run's records, and what `cbfly-sim sitl` feeds every tick of an unbounded flight while it
+/// keeps only a decimated trajectory.
+#[derive(Debug, Clone)]
+pub struct Accumulator<'s> {
+    scenario: &'s Scenario,
+    s: Summary,
+    sq: f64,
+    tracked: usize,
+    sq_clear: f64,
+    n_clear: usize,
+    idle_s: f64,
+    stall_run: f64,
+    last: Option<(f64, f64)>,
+}
+
+impl<'s> Accumulator<'s> {
+    /// Nothing summarized yet.
+    pub fn new(scenario: &'s Scenario) -> Self {
+        let mut s = Summary {
+            scenario: scenario.name().to_string(),
+            airframe: scenario.airframe.name().to_string(),
+            transport: "inproc".into(),
+            duration_s: 0.0,
+            ticks: 0,
+            dt_s: scenario.dt_s,
+            min_obstacle_distance_m: f64::INFINITY,
+            min_surface_distance_m: f64::INFINITY,
+            min_barrier_value: f64::INFINITY,
+            min_h_minus_delta1_m2: f64::INFINITY,
+            min_guaranteed_distance_m: f64::INFINITY,
+            collisions: 0,
+            tracking_rmse_m: 0.0,
+            tracking_rmse_clear_m: 0.0,
+            tracking_error_clear_max_m: 0.0,
+            clear_s: 0.0,
+            filter_active_s: 0.0,
+            nominal_limited_s: 0.0,
+            saturated_s: 0.0,
+            stall_s: 0.0,
+            max_tilt_deg: 0.0,
+            deadline_misses: 0,
+            link_errors: 0,
+            firmware: None,
+            error: None,
+            wall_time_s: 0.0,
+            realtime_factor: 0.0,
+            min_true_barrier_value: f64::INFINITY,
+            certified_speed_m_s: None,
+            certified_limit: None,
+            governor_slowed_s: 0.0,
+            reference_time_lost_s: 0.0,
+            envelope_left_s: 0.0,
+            warnings: scenario.warnings.clone(),
+        };
+        if let Some(c) = scenario.safety.certificate {
+            if c.limit != cbfly_core::barrier::CertLimit::SearchBound {
+                s.certified_speed_m_s = Some(c.speed_m_s);
+                s.certified_limit = Some(c.limit.reason().to_string());
+            }
+        }
+        Self {
+            scenario,
+            s,
+            sq: 0.0,
+            tracked: 0,
+            sq_clear: 0.0,
+            n_clear: 0,
+            idle_s: 0.0,
+            stall_run: 0.0,
+            last: None,
         }
     }
-    let (mut sq, mut sq_clear, mut n_clear) = (0.0, 0.0, 0usize);
-    let mut idle_s = 0.0;
-    let mut stall_run = 0.0f64;
-    for r in records {
+
+    /// Records pushed so far.
+    pub fn records(&self) -> usize {
+        self.s.ticks
+    }
+
+    /// Records with a tracking error (a reference to track: a finite ‖p − p_ref‖).
+    pub fn tracked_records(&self) -> usize {
+        self.tracked
+    }
+
+    /// Records counted as clear (module documentation).
+    pub fn clear_records(&self) -> usize {
+        self.n_clear
+    }
+
+    /// Adds the next tick's record.
+    pub fn push(&mut self, r: &Record) {
+        let scenario = self.scenario;
+        let dt = scenario.dt_s;
+        let settle = scenario.file.evaluation.settle_s;
+        let band = scenario.file.barrier.blend_band_m2.max(0.0);
+        let s = &mut self.s;
+        s.ticks += 1;
+        s.duration_s = r.t_s;
         s.min_obstacle_distance_m = s.min_obstacle_distance_m.min(r.obstacle_distance_m);
         s.min_surface_distance_m = s.min_surface_distance_m.min(r.surface_distance_m);
         s.min_barrier_value = s.min_barrier_value.min(r.min_h_minus_delta_m2);
@@ -197,12 +253,15 @@ pub fn summarize(scenario: &Scenario, records: &[Record], wall_time_s: f64) -> S
             s.collisions += 1;
         }
         let e = r.tracking_error_m();
-        sq += e * e;
+        if e.is_finite() {
+            self.sq += e * e;
+            self.tracked += 1;
+        }
         if r.filter_active {
             s.filter_active_s += dt;
-            idle_s = 0.0;
+            self.idle_s = 0.0;
         } else {
-            idle_s += dt;
+            self.idle_s += dt;
         }
         if r.nominal_limited {
             s.nominal_limited_s += dt;
@@ -222,28 +281,35 @@ pub fn summarize(scenario: &Scenario, records: &[Record], wall_time_s: f64) -> S
             let d = o.obstacle.offset(&r.ref_pos_ned_m.into()).norm();
             d > (o.obstacle.delta1_m2() + band).sqrt()
         });
-        if r.t_s >= settle && idle_s >= settle && reference_clear {
+        if r.t_s >= settle && self.idle_s >= settle && reference_clear && e.is_finite() {
             s.clear_s += dt;
-            n_clear += 1;
-            sq_clear += e * e;
+            self.n_clear += 1;
+            self.sq_clear += e * e;
             s.tracking_error_clear_max_m = s.tracking_error_clear_max_m.max(e);
         }
         if r.filter_active && r.speed_m_s < STALL_SPEED_M_S && e > STALL_ERROR_M {
-            stall_run += dt;
-            s.stall_s = s.stall_s.max(stall_run);
+            self.stall_run += dt;
+            s.stall_s = s.stall_s.max(self.stall_run);
         } else {
-            stall_run = 0.0;
+            self.stall_run = 0.0;
         }
+        self.last = Some((r.t_s, r.reference_time_s));
     }
-    if let Some(last) = records.last() {
-        s.tracking_rmse_m = (sq / records.len() as f64).sqrt();
-        s.reference_time_lost_s = last.t_s - last.reference_time_s;
+
+    /// The summary so far, with the loop's wall-clock time.
+    pub fn finish(&self, wall_time_s: f64) -> Summary {
+        let mut s = self.s.clone();
+        s.wall_time_s = wall_time_s;
+        if let Some((t_s, reference_time_s)) = self.last {
+            s.tracking_rmse_m = (self.sq / self.tracked.max(1) as f64).sqrt();
+            s.reference_time_lost_s = t_s - reference_time_s;
+        }
+        if self.n_clear > 0 {
+            s.tracking_rmse_clear_m = (self.sq_clear / self.n_clear as f64).sqrt();
+        }
+        if wall_time_s > 0.0 {
+            s.realtime_factor = s.duration_s / wall_time_s;
+        }
+        s
     }
-    if n_clear > 0 {
-        s.tracking_rmse_clear_m = (sq_clear / n_clear as f64).sqrt();
-    }
-    if wall_time_s > 0.0 {
-        s.realtime_factor = s.duration_s / wall_time_s;
-    }
-    s
 }

@@ -138,6 +138,13 @@ impl Panel {
         if !x0.is_finite() {
             return (0.0, 1.0, 0.0, 1.0);
         }
+        // A constant (e.g. a vehicle standing on the ground) gets a unit span about its value.
+        if x1 - x0 < 1e-9 {
+            (x0, x1) = (x0 - 0.5, x1 + 0.5);
+        }
+        if y1 - y0 < 1e-9 {
+            (y0, y1) = (y0 - 0.5, y1 + 0.5);
+        }
         let pad_x = 0.04 * (x1 - x0).max(1e-9);
         let pad_y = 0.06 * (y1 - y0).max(1e-9);
         match self.y_range {
@@ -359,16 +366,22 @@ impl Figure {
                     dashed,
                     label,
                 } => {
+                    // A point that is not finite (not measured) breaks the line: the next
+                    // finite one starts a new subpath.
                     let mut d = String::new();
-                    for (k, &(x, y)) in points.iter().enumerate() {
+                    let mut pen_down = false;
+                    for &(x, y) in points {
                         if x.is_finite() && y.is_finite() {
                             let _ = write!(
                                 d,
                                 "{}{:.1},{:.1} ",
-                                if k == 0 { "M" } else { "L" },
+                                if pen_down { "L" } else { "M" },
                                 px(x),
                                 py(y)
                             );
+                            pen_down = true;
+                        } else {
+                            pen_down = false;
                         }
                     }
                     let dash = if *dashed {
