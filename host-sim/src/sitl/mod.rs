@@ -1,9 +1,22 @@
-//! Software in the loop: the simulator's side of the MAVLink link to a real firmware
-//! ([`bridge`]), the sensor messages it sends ([`sensors`]), the plant it steps ([`plant`]),
-//! the parameters it uploads ([`params`]) and the in-process link ([`memory`]).
+//! Software in the loop: the simulator's side of the MAVLink link to a real firmware.
+//!
+//! - [`bridge`]: `cbfly-sim run` over SITL, a scenario from its initial state to its end;
+//! - [`live`]: `cbfly-sim sitl`, landed at home and flown by a ground station until stopped;
+//! - [`step`]: the stepping core both share (sensors, the firmware's answer, the record, the
+//!   plant step), with the sensor messages of [`sensors`] and the plant of [`plant`];
+//! - [`setup`]: the handshake, the parameters ([`params`]), the fence, arming;
+//! - [`process`]: where the firmware runs, starting and stopping it; [`link`]: the MAVLink
+//!   link and flight.tlog; [`memory`]: the in-process link; [`history`]: the bounded
+//!   trajectory of a live flight.
 
 pub mod bridge;
+pub mod history;
+pub mod link;
+pub mod live;
 pub mod memory;
 pub mod params;
 pub mod plant;
+pub mod process;
 pub mod sensors;
+pub mod setup;
+pub mod step;

@@ -2,7 +2,8 @@
 //! reference loops ([`crate::closed_loop`]), started in the same state, driven by the
 //! firmware's HIL_ACTUATOR_CONTROLS (channel meaning per airframe as in
 //! `cbfly_runtime::flight`), and read out as the [`TrueState`] the sensor messages are built
-//! from.
+//! from. `cbfly-sim sitl` starts a quadrotor landed at home instead, standing on the ground
+//! ([`SitlPlant::landed_at_home`], [`crate::plant::ground`]).
 
 use nalgebra::{UnitQuaternion, Vector3};
 
@@ -10,6 +11,7 @@ use super::sensors::{TrueState, STANDARD_GRAVITY_M_S2};
 use crate::closed_loop::Record;
 use crate::closed_loop::{quadrotor, unicycle};
 use crate::plant::double_integrator::{DoubleIntegrator, PointMassState};
+use crate::plant::ground::GroundPlane;
 use crate::plant::quadrotor::{Quadrotor, QuadrotorState};
 use crate::plant::unicycle::{Unicycle, UnicycleInput, UnicycleState};
 use crate::scenario::{Airframe, FieldError, Scenario};
@@ -95,6 +97,34 @@ impl SitlPlant {
                     motors: [0.0; 4],
                 }
             }
+        })
+    }
+
+    /// The scenario's quadrotor landed at PX4 SITL's home: at the local origin, level, nose
+    /// north, at rest with the rotors stopped, on the ground plane z = 0 (the scenario's
+    /// initial state is not used). Refuses any other airframe, naming `airframe`.
+    pub fn landed_at_home(s: &Scenario) -> Result<Self, FieldError> {
+        if !s.airframe.is_quadrotor() {
+            return Err(FieldError::new(
+                "airframe",
+                format!(
+                    "{}: only a quadrotor (quadrotor-dfl or quadrotor-hierarchical) can start \
+                     landed",
+                    s.airframe.name()
+                ),
+            ));
+        }
+        let v = s
+            .file
+            .vehicle
+            .as_ref()
+            .ok_or_else(|| FieldError::missing("vehicle", "for a quadrotor"))?;
+        let (plant, _) = quadrotor::plant_and_start(v, &s.file.initial)?;
+        Ok(Self::Quadrotor {
+            plant: plant.with_ground(GroundPlane::HOME),
+            state: QuadrotorState::at_rest(Vector3::zeros()),
+            substeps: s.file.run.physics_substeps as usize,
+            motors: [0.0; 4],
         })
     }
 

@@ -1,0 +1,233 @@
+//! Where the firmware runs, and starting and stopping it: a process the simulator starts, one
+//! started by hand, or a thread of this process over the in-memory link.
+//!
+//! A started firmware is always **this very executable** (`std::env::current_exe()`) run as
+//! `cbfly-sim firmware --sim SPEC …`, which is `cbfly-fw` built from the same source
+//! (`cbfly_runtime::cli::main`). No `cbfly-fw` binary is looked up, so a stale one in the
+//! target directory can never be flown. The process is killed and reaped when the run ends
+//! ([`Running`]'s `Drop`).
+
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+use cbfly_link::transport::{open, Role, Transport, TransportSpec, UdpTransport};
+
+/// Where the firmware runs.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Firmware {
+    /// Started by cbfly-sim as a process (`cbfly-sim firmware --sim SPEC …`, the module
+    /// header); `link` overrides the link it is given (needed for serial: the other end of the
+    /// pair).
+    Spawn {
+        /// The firmware's `--sim` argument, when not the simulator's own spec.
+        link: Option<String>,
+    },
+    /// Started by hand; cbfly-sim only connects.
+    External,
+    /// In a thread of this process, over an in-memory link.
+    InProcess,
+}
+
+/// The client links a started firmware opens (the offboard/API and ground-station ports).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ClientLinks {
+    /// None (`--no-clients`): what `cbfly-sim run` asks for, since tests fly many at once.
+    None,
+    /// PX4's ports for instance N (`--instance N`; see [`super::live::ClientPorts`]).
+    Instance(u16),
+}
+
+/// How to start the firmware process.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SpawnArgs {
+    /// `--realtime` (ticks on the wall clock).
+    pub realtime: bool,
+    /// Let the firmware print its messages (else `--quiet`).
+    pub verbose: bool,
+    /// Which client links it opens.
+    pub clients: ClientLinks,
+}
+
+/// The command line a started firmware gets after `firmware` (the module header).
+pub fn firmware_args(sim_arg: &str, a: &SpawnArgs) -> Vec<String> {
+    let mut v = vec!["--sim".to_string(), sim_arg.to_string()];
+    if a.realtime {
+        v.push("--realtime".into());
+    }
+    match a.clients {
+        ClientLinks::None => v.push("--no-clients".into()),
+        ClientLinks::Instance(n) => {
+            v.push("--instance".into());
+            v.push(n.to_string());
+        }
+    }
+    if !a.verbose {
+        v.push("--quiet".into());
+    }
+    v
+}
+
+/// Starts this executable's `firmware` subcommand with `--sim sim_arg`.
+pub fn spawn_firmware(sim_arg: &str, a: &SpawnArgs) -> Result<Child, String> {
+    let exe = std::env::current_exe().map_err(|e| format!("cannot find cbfly-sim itself: {e}"))?;
+    // A test binary's `firmware ...` would run its own tests: only cbfly-sim has the
+    // subcommand.
+    let is_sim = exe
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .is_some_and(|s| s.starts_with("cbfly-sim"));
+    if !is_sim {
+        return Err(format!(
+            "cannot start the firmware from {}: only the cbfly-sim executable has the firmware \
+             subcommand (use the external or in-process firmware)",
+            exe.display()
+        ));
+    }
+    Command::new(exe)
+        .arg("firmware")
+        .args(firmware_args(sim_arg, a))
+        .stdin(Stdio::null())
+        .spawn()
+        .map_err(|e| format!("cannot start the firmware: {e}"))
+}
+
+/// The firmware process or thread, stopped (killed and reaped, or joined) when dropped.
+pub enum Running {
+    /// A process this simulator started.
+    Process(Child),
+    /// The executive in a thread of this process.
+    Thread {
+        /// Asks it to return.
+        stop: Arc<AtomicBool>,
+        /// Joined on drop.
+        handle: Option<std::thread::JoinHandle<()>>,
+    },
+    /// Started by hand: not ours to stop.
+    External,
+}
+
+impl Running {
+    /// Why the firmware is gone, if it is (always `None` for an external one).
+    pub fn dead(&mut self) -> Option<String> {
+        match self {
+            Self::Process(c) => match c.try_wait() {
+                Ok(Some(status)) => Some(format!("the firmware process exited ({status})")),
+                _ => None,
+            },
+            Self::Thread { handle, .. } => handle
+                .as_ref()
+                .filter(|h| h.is_finished())
+                .map(|_| "the in-process firmware stopped".to_string()),
+            Self::External => None,
+        }
+    }
+
+    /// The process id of a started firmware process.
+    pub fn pid(&self) -> Option<u32> {
+        match self {
+            Self::Process(c) => Some(c.id()),
+            _ => None,
+        }
+    }
+}
+
+impl Drop for Running {
+    fn drop(&mut self) {
+        match self {
+            Self::Process(c) => {
+                let _ = c.kill();
+                let _ = c.wait();
+            }
+            Self::Thread { stop, handle } => {
+                stop.store(true, Ordering::Relaxed);
+                if let Some(h) = handle.take() {
+                    let _ = h.join();
+                }
+            }
+            Self::External => {}
+        }
+    }
+}
+
+/// An open simulator link and the firmware at its other end.
+pub struct Connection {
+    /// The simulator's transport.
+    pub transport: Box<dyn Transport + Send>,
+    /// Whether it delivers whole datagrams (UDP, iceoryx2, in-memory), not a byte stream.
+    pub datagram: bool,
+    /// The firmware.
+    pub running: Running,
+    /// The link as the firmware was (or should be) given it with `--sim`.
+    pub firmware_link: String,
+}
+
+/// Opens the simulator's side of `link` and starts the firmware `firmware` says (for
+/// [`Firmware::InProcess`], `link` is ignored: an in-memory pair joins the executive's thread).
+pub fn connect(
+    link: Option<&TransportSpec>,
+    firmware: &Firmware,
+    spawn: &SpawnArgs,
+) -> Result<Connection, String> {
+    if let Firmware::InProcess = firmware {
+        return in_process(spawn.realtime);
+    }
+    let spec = link.ok_or("no simulator link given")?;
+    let (transport, fw_arg): (Box<dyn Transport + Send>, String) = match spec {
+        TransportSpec::Udp(addr) => {
+            let (t, bound) = UdpTransport::bind_sim(*addr)
+                .map_err(|e| format!("cannot bind udp:{addr}: {e}"))?;
+            (Box::new(t), format!("udp:{bound}"))
+        }
+        other => (
+            open(other, Role::Simulator).map_err(|e| format!("cannot open {other}: {e}"))?,
+            other.to_string(),
+        ),
+    };
+    let datagram = !matches!(spec, TransportSpec::Serial { .. });
+    let (running, firmware_link) = match firmware {
+        Firmware::Spawn { link } => {
+            let arg = link.clone().unwrap_or(fw_arg);
+            (Running::Process(spawn_firmware(&arg, spawn)?), arg)
+        }
+        _ => (Running::External, fw_arg),
+    };
+    Ok(Connection {
+        transport,
+        datagram,
+        running,
+        firmware_link,
+    })
+}
+
+fn in_process(realtime: bool) -> Result<Connection, String> {
+    let (sim, mut fw) = super::memory::pair();
+    let stop = Arc::new(AtomicBool::new(false));
+    let stop2 = stop.clone();
+    let handle = std::thread::Builder::new()
+        .name("cbfly-fw".into())
+        .spawn(move || {
+            use cbfly_runtime::executive::{Executive, Timing};
+            let timing = if realtime {
+                Timing::RealTime
+            } else {
+                Timing::Lockstep
+            };
+            let mut exec =
+                Executive::new(cbfly_runtime::autopilot::Autopilot::new(), timing, false);
+            let _ = match timing {
+                Timing::Lockstep => exec.run_lockstep(&mut fw, &stop2),
+                Timing::RealTime => exec.run_realtime(&mut fw, &stop2),
+            };
+        })
+        .map_err(|e| format!("cannot start the firmware thread: {e}"))?;
+    Ok(Connection {
+        transport: Box::new(sim),
+        datagram: false,
+        running: Running::Thread {
+            stop,
+            handle: Some(handle),
+        },
+        firmware_link: "inproc".into(),
+    })
+}
