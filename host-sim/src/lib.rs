@@ -11,8 +11,10 @@
 //! - [`summary`]: summary.json from the records.
 //! - [`output`]: trajectory.csv and the picture; [`svg`] and [`png`] draw it.
 //!
-//! The `cbfly-sim` binary (`src/main.rs`) is the command line around them.
+//! - [`sitl`]: software in the loop, the simulator's side of the link to a real firmware.
+//! - [`cli`]: the `cbfly-sim` command line; the binary (`src/main.rs`) only calls it.
 
+pub mod cli;
 pub mod closed_loop;
 pub mod output;
 pub mod plant;
