@@ -2,8 +2,8 @@
 //! firmware over iceoryx2, UDP and in process; faults on the link, a dying firmware and a
 //! dying simulator; a real-time run; the flight log read by pymavlink.
 //!
-//! The firmware process is `cbfly-fw` when it was built next to `cbfly-sim` (as
-//! `cargo test --workspace` does), else `cbfly-sim firmware`, the same runtime.
+//! The firmware process is always `cbfly-sim firmware --no-clients`, the runtime built with
+//! this very `cbfly-sim` (no `cbfly-fw` binary is looked up).
 
 use std::net::UdpSocket;
 use std::path::{Path, PathBuf};
