@@ -142,18 +142,21 @@ pub fn main(args: SitlArgs) -> ExitCode {
     let show = !args.quiet;
     if show {
         let h = cbfly_link::geo::LocalFrame::px4_sitl().home();
+        let firmware = if external {
+            format!(
+                "external (start it: cbfly-fw --sim {link} --instance {})",
+                args.instance
+            )
+        } else {
+            "started by cbfly-sim".to_string()
+        };
         eprintln!(
             "cbfly-sim sitl: {} landed at home ({:.6}°, {:.6}°, {:.0} m), simulator link {link}, \
-             firmware {}, speed {}x",
+             firmware {firmware}, speed {}x",
             scenario.name(),
             h.lat_deg,
             h.lon_deg,
             h.alt_m,
-            if external {
-                "external"
-            } else {
-                "started by cbfly-sim"
-            },
             args.speed
         );
     }
