@@ -251,6 +251,8 @@ fn firmware(port: u16) -> Child {
             "firmware",
             "--sim",
             &format!("udp:127.0.0.1:{port}"),
+            // Tests run in parallel: no client links on the fixed ports.
+            "--no-clients",
             "--quiet",
         ])
         .stdin(Stdio::null())

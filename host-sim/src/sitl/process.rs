@@ -231,3 +231,48 @@ fn in_process(realtime: bool) -> Result<Connection, String> {
         firmware_link: "inproc".into(),
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_started_firmware_is_told_its_link_clients_and_verbosity() {
+        let run = SpawnArgs {
+            realtime: false,
+            verbose: false,
+            clients: ClientLinks::None,
+        };
+        assert_eq!(
+            firmware_args("udp:127.0.0.1:4560", &run),
+            ["--sim", "udp:127.0.0.1:4560", "--no-clients", "--quiet"]
+        );
+        let sitl = SpawnArgs {
+            realtime: true,
+            verbose: true,
+            clients: ClientLinks::Instance(3),
+        };
+        assert_eq!(
+            firmware_args("iceoryx2:cbfly-sitl-3", &sitl),
+            [
+                "--sim",
+                "iceoryx2:cbfly-sitl-3",
+                "--realtime",
+                "--instance",
+                "3"
+            ]
+        );
+    }
+
+    #[test]
+    fn only_cbfly_sim_itself_starts_a_firmware() {
+        // This test binary is not cbfly-sim: its `firmware ...` would run its own tests.
+        let args = SpawnArgs {
+            realtime: false,
+            verbose: false,
+            clients: ClientLinks::None,
+        };
+        let e = spawn_firmware("udp:127.0.0.1:9", &args).unwrap_err();
+        assert!(e.contains("only the cbfly-sim executable"), "{e}");
+    }
+}
