@@ -13,6 +13,7 @@
 //! and rally points (type 2) are not supported: their uploads get MAV_MISSION_UNSUPPORTED,
 //! their downloads a count of 0.
 
+use cbfly_link::consts::{mav_cmd, mav_frame, mav_mission_result as result, mav_mission_type};
 use cbfly_link::geo::{e7_to_deg, GeoPoint, LocalFrame};
 use cbfly_link::messages::{MissionAck, MissionCount, MissionItemInt, MissionRequestInt};
 use heapless::Vec;
@@ -22,33 +23,11 @@ use crate::obstacles::MAX_OBSTACLES;
 use crate::outbox::Outbox;
 
 /// MAV_MISSION_TYPE_FENCE.
-pub const MISSION_TYPE_FENCE: u8 = 1;
+pub const MISSION_TYPE_FENCE: u8 = mav_mission_type::FENCE;
 /// MAV_CMD_NAV_FENCE_RETURN_POINT.
-pub const CMD_FENCE_RETURN_POINT: u16 = 5000;
+pub const CMD_FENCE_RETURN_POINT: u16 = mav_cmd::NAV_FENCE_RETURN_POINT;
 /// MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION.
-pub const CMD_FENCE_CIRCLE_EXCLUSION: u16 = 5004;
-
-/// MAV_MISSION_RESULT values used here.
-pub mod result {
-    /// Accepted.
-    pub const ACCEPTED: u8 = 0;
-    /// Generic error.
-    pub const ERROR: u8 = 1;
-    /// Unsupported mission type or command.
-    pub const UNSUPPORTED: u8 = 3;
-    /// Out of storage.
-    pub const NO_SPACE: u8 = 4;
-    /// A parameter is invalid.
-    pub const INVALID_PARAM1: u8 = 6;
-    /// A coordinate is invalid.
-    pub const INVALID_PARAM5_X: u8 = 10;
-    /// Item out of sequence.
-    pub const INVALID_SEQUENCE: u8 = 13;
-    /// The transfer was cancelled.
-    pub const OPERATION_CANCELLED: u8 = 15;
-    /// The item's frame is not supported.
-    pub const UNSUPPORTED_FRAME: u8 = 2;
-}
+pub const CMD_FENCE_CIRCLE_EXCLUSION: u16 = mav_cmd::NAV_FENCE_CIRCLE_EXCLUSION;
 
 /// Who is uploading.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -197,7 +176,13 @@ impl FenceServer {
         match m.command {
             CMD_FENCE_RETURN_POINT => Ok(()),
             CMD_FENCE_CIRCLE_EXCLUSION => {
-                if !matches!(m.frame, 0 | 3 | 5 | 6) {
+                if !matches!(
+                    m.frame,
+                    mav_frame::GLOBAL
+                        | mav_frame::GLOBAL_RELATIVE_ALT
+                        | mav_frame::GLOBAL_INT
+                        | mav_frame::GLOBAL_RELATIVE_ALT_INT
+                ) {
                     return Err(result::UNSUPPORTED_FRAME);
                 }
                 if !(m.param1.is_finite() && m.param1 > 0.0) {
@@ -234,7 +219,7 @@ impl FenceServer {
     /// MISSION_CLEAR_ALL. Returns the (empty) circles when the fence was cleared.
     pub fn on_clear(&mut self, mission_type: u8, peer: Peer, out: &mut Outbox) -> Option<Circles> {
         Self::ack(out, peer, mission_type, result::ACCEPTED);
-        if mission_type == MISSION_TYPE_FENCE || mission_type == 255 {
+        if mission_type == MISSION_TYPE_FENCE || mission_type == mav_mission_type::ALL {
             self.items.clear();
             self.upload = None;
             return Some(Circles::new());
@@ -289,5 +274,149 @@ impl FenceServer {
         up.last_request_us = now_us;
         let (peer, seq) = (up.peer, up.next);
         Self::request(out, peer, seq);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use cbfly_link::{Frame, FrameParser};
+
+    const A: Peer = Peer {
+        system_id: 245,
+        component_id: 190,
+    };
+    const B: Peer = Peer {
+        system_id: 255,
+        component_id: 0,
+    };
+
+    fn frames(out: &mut Outbox) -> std::vec::Vec<Frame> {
+        let mut v = std::vec::Vec::new();
+        FrameParser::new().push(out.bytes(), |f| v.push(*f));
+        out.clear();
+        v
+    }
+
+    fn count(n: u16) -> MissionCount {
+        MissionCount {
+            count: n,
+            target_system: 1,
+            target_component: 1,
+            mission_type: MISSION_TYPE_FENCE,
+        }
+    }
+
+    fn circle(seq: u16, radius: f32) -> MissionItemInt {
+        MissionItemInt {
+            seq,
+            command: CMD_FENCE_CIRCLE_EXCLUSION,
+            frame: mav_frame::GLOBAL_INT,
+            param1: radius,
+            x: 473_978_000,
+            y: 85_456_000,
+            mission_type: MISSION_TYPE_FENCE,
+            ..Default::default()
+        }
+    }
+
+    fn server() -> FenceServer {
+        FenceServer::new(LocalFrame::px4_sitl())
+    }
+
+    #[test]
+    fn an_upload_requests_each_item_then_acks_and_other_peers_cannot_interleave() {
+        let mut f = server();
+        let mut out = Outbox::default();
+        assert!(f.on_count(&count(2), A, 0, &mut out).is_none());
+        let r = frames(&mut out)[0].decode::<MissionRequestInt>().unwrap();
+        assert_eq!((r.seq, r.target_system), (0, 245));
+        // Another client's item is ignored.
+        assert!(f.on_item(&circle(0, 9.0), B, 0, &mut out).is_none());
+        assert!(frames(&mut out).is_empty());
+        assert!(f.on_item(&circle(0, 1.0), A, 0, &mut out).is_none());
+        assert_eq!(
+            frames(&mut out)[0]
+                .decode::<MissionRequestInt>()
+                .unwrap()
+                .seq,
+            1
+        );
+        let c = f
+            .on_item(&circle(1, 2.0), A, 0, &mut out)
+            .expect("complete");
+        assert_eq!(c.len(), 2);
+        assert_eq!((c[0].1, c[1].1), (1.0, 2.0));
+        let ack = frames(&mut out)[0].decode::<MissionAck>().unwrap();
+        assert_eq!(ack.type_, result::ACCEPTED);
+        assert_eq!(f.items().len(), 2);
+    }
+
+    #[test]
+    fn a_bad_item_ends_the_upload_with_an_error_and_keeps_the_old_fence() {
+        let mut f = server();
+        let mut out = Outbox::default();
+        f.on_count(&count(1), A, 0, &mut out);
+        f.on_item(&circle(0, 1.0), A, 0, &mut out);
+        frames(&mut out);
+        f.on_count(&count(1), A, 0, &mut out);
+        frames(&mut out);
+        assert!(f.on_item(&circle(0, f32::NAN), A, 0, &mut out).is_none());
+        let ack = frames(&mut out)[0].decode::<MissionAck>().unwrap();
+        assert_eq!(ack.type_, result::INVALID_PARAM1);
+        assert_eq!(f.items().len(), 1);
+        assert_eq!(f.items()[0].param1, 1.0);
+    }
+
+    #[test]
+    fn a_stalled_upload_is_re_requested_then_cancelled() {
+        let mut f = server();
+        let mut out = Outbox::default();
+        f.on_count(&count(1), A, 0, &mut out);
+        frames(&mut out);
+        let mut requests = 0;
+        let mut cancelled = false;
+        for k in 1..=10u64 {
+            f.poll(k * RETRY_US, &mut out);
+            for fr in frames(&mut out) {
+                requests += usize::from(fr.decode::<MissionRequestInt>().is_some());
+                cancelled |= fr
+                    .decode::<MissionAck>()
+                    .is_some_and(|a| a.type_ == result::OPERATION_CANCELLED);
+            }
+        }
+        assert_eq!(requests, MAX_RETRIES as usize);
+        assert!(cancelled);
+    }
+
+    #[test]
+    fn a_download_returns_the_items_and_other_mission_types_are_empty() {
+        let mut f = server();
+        let mut out = Outbox::default();
+        f.on_count(&count(1), A, 0, &mut out);
+        f.on_item(&circle(0, 1.5), A, 0, &mut out);
+        frames(&mut out);
+        f.on_request_list(MISSION_TYPE_FENCE, B, &mut out);
+        assert_eq!(
+            frames(&mut out)[0].decode::<MissionCount>().unwrap().count,
+            1
+        );
+        f.on_request_item(
+            &MissionRequestInt {
+                seq: 0,
+                target_system: 1,
+                target_component: 1,
+                mission_type: MISSION_TYPE_FENCE,
+            },
+            B,
+            &mut out,
+        );
+        let item = frames(&mut out)[0].decode::<MissionItemInt>().unwrap();
+        assert_eq!((item.param1, item.target_system), (1.5, 255));
+        f.on_request_list(mav_mission_type::MISSION, B, &mut out);
+        assert_eq!(
+            frames(&mut out)[0].decode::<MissionCount>().unwrap().count,
+            0
+        );
     }
 }

@@ -40,6 +40,16 @@ pub enum ObstacleError {
     Invalid,
 }
 
+impl core::fmt::Display for ObstacleError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(match self {
+            Self::Full => "obstacle table full",
+            Self::Frame => "frame not MAV_FRAME_LOCAL_NED",
+            Self::Invalid => "position not finite",
+        })
+    }
+}
+
 /// Fence cylinders and sensed spheres.
 #[derive(Debug, Clone, Default)]
 pub struct Obstacles {

@@ -173,6 +173,15 @@ pub enum IntervalError {
     BadInterval,
 }
 
+impl core::fmt::Display for IntervalError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(match self {
+            Self::NotStreamable => "not a streamed message",
+            Self::BadInterval => "interval must be -1, 0 or > 0 us",
+        })
+    }
+}
+
 impl StreamTable {
     /// The defaults of `link`.
     pub fn new(link: LinkKind) -> Self {
