@@ -410,6 +410,16 @@ fn a_real_time_run_reports_its_deadline_statistics() {
     }
     assert!(s["deadline_misses"].is_number());
     assert_eq!(s["ticks"], 2001);
+    // The firmware's diagnostics are recorded as in lockstep: h − δ over the obstacles (far
+    // from both in these 2 s, so well above 0) and the tracking error of a start off the path.
+    let h = s["min_barrier_value"]
+        .as_f64()
+        .expect("min_barrier_value measured");
+    assert!(h > 0.5, "{s}");
+    assert!(
+        s["tracking_rmse_m"].as_f64().is_some_and(|e| e > 0.0),
+        "{s}"
+    );
 }
 
 fn python() -> PathBuf {

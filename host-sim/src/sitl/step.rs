@@ -11,7 +11,7 @@
 //! 4. the plant stepped by dt with the 16 actuator channels.
 //!
 //! While the firmware says it is disarmed (HIL_ACTUATOR_CONTROLS `mode` without
-//! MAV_MODE_FLAG_SAFETY_ARMED) it runs no controller, so the record's controller fields
+//! MAV_MODE_FLAG_SAFETY_ARMED), or (real time) before its first answer, it runs no controller, so the record's controller fields
 //! (reference, commands, barrier values, guaranteed distance) are NaN, not measured, rather
 //! than the zeros of an empty diagnostics array.
 
@@ -197,7 +197,8 @@ impl<'s> Stepper<'s> {
             0.0
         };
         let mut rec = record_from(plant, t_s, self.s, &self.truth, d, &self.controls);
-        if self.armed == Some(false) {
+        // Disarmed, or (real time) no answer yet: nothing was flown or measured.
+        if self.armed != Some(true) {
             mark_unflown(&mut rec);
         }
         plant.step(&self.controls, self.s.dt_s);
