@@ -97,6 +97,19 @@ def finish(result, hard=False):
     sys.exit(code)
 
 
+def take_off_from_home(args, deadline):
+    """The start of every pymavlink flight on the offboard/API link of instance
+    `args.instance`: connect, wait for health and home, arm, take off. Returns the link, home
+    in degrees (lat, lon) and home's local (north, east)."""
+    link = Link(f"udpin:0.0.0.0:{OFFBOARD_PORT + args.instance}", deadline)
+    link.wait_heartbeat()
+    link.wait_health_and_home()
+    home = link.home
+    home_deg = (home.latitude * 1e-7, home.longitude * 1e-7)
+    link.arm_and_take_off()
+    return link, home_deg, (home.x, home.y)
+
+
 def offset_deg(home, north, east):
     """The latitude/longitude `north`/`east` metres from `home` (deg): PX4's local projection
     (azimuthal equidistant on a sphere, R = 6 371 km), inverted."""
@@ -359,6 +372,17 @@ class Link:
 
     def armed(self):
         return self.base_mode is not None and bool(self.base_mode & 128)
+
+    def read_param(self, name, timeout=3.0):
+        """PARAM_REQUEST_READ by name (3 tries); the PARAM_VALUE, or TimeoutError."""
+        for _ in range(3):
+            self.mav.param_request_read_send(VEHICLE_SYSTEM, VEHICLE_COMPONENT, name.encode(), -1)
+            try:
+                return self.wait_msg(f"PARAM_VALUE {name}", "PARAM_VALUE",
+                                     lambda m: m.param_id == name, timeout)
+            except TimeoutError:
+                continue
+        raise TimeoutError(f"no PARAM_VALUE for {name}")
 
     def arm_and_take_off(self):
         nan = float("nan")

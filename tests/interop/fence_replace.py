@@ -21,13 +21,7 @@ def main():
     deadline = time.monotonic() + args.timeout
     result = {"client": "pymavlink-fence-replace", "instance": args.instance, "ok": False}
     try:
-        link = c.Link(f"udpin:0.0.0.0:{c.OFFBOARD_PORT + args.instance}", deadline)
-        link.wait_heartbeat()
-        link.wait_health_and_home()
-        home = link.home
-        home_deg = (home.latitude * 1e-7, home.longitude * 1e-7)
-        h = (home.x, home.y)
-        link.arm_and_take_off()
+        link, home_deg, h = c.take_off_from_home(args, deadline)
         alt = link.pos[2]
 
         a = c.FenceWatch((h[0] + A_NE[0], h[1] + A_NE[1]), A_RADIUS_M)

@@ -19,13 +19,7 @@ def main():
     deadline = time.monotonic() + args.timeout
     result = {"client": "pymavlink-fence-stall", "instance": args.instance, "ok": False}
     try:
-        link = c.Link(f"udpin:0.0.0.0:{c.OFFBOARD_PORT + args.instance}", deadline)
-        link.wait_heartbeat()
-        link.wait_health_and_home()
-        home = link.home
-        home_deg = (home.latitude * 1e-7, home.longitude * 1e-7)
-        h = (home.x, home.y)
-        link.arm_and_take_off()
+        link, home_deg, h = c.take_off_from_home(args, deadline)
         alt = link.pos[2]
         fence = c.FenceWatch((h[0] + CIRCLE_NE[0], h[1] + CIRCLE_NE[1]), RADIUS_M)
         link.upload_fence(c.offset_deg(home_deg, *CIRCLE_NE), RADIUS_M)

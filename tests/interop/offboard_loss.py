@@ -16,18 +16,6 @@ SETTLE_S = 3.0
 HOVER_S = 3.0
 
 
-def read_param(link, name):
-    for _ in range(3):
-        link.mav.param_request_read_send(c.VEHICLE_SYSTEM, c.VEHICLE_COMPONENT,
-                                         name.encode(), -1)
-        try:
-            return link.wait_msg(f"PARAM_VALUE {name}", "PARAM_VALUE",
-                                 lambda m: m.param_id == name, 2.0).param_value
-        except TimeoutError:
-            continue
-    return None
-
-
 def main():
     args = c.parse_args(__doc__)
     deadline = time.monotonic() + args.timeout
@@ -35,12 +23,10 @@ def main():
     try:
         link = c.Link(f"udpin:0.0.0.0:{c.OFFBOARD_PORT + args.instance}", deadline)
         link.wait_heartbeat()
-        loss_t = read_param(link, "COM_OF_LOSS_T")
-        action = read_param(link, "COM_OBL_RC_ACT")
+        loss_t = link.read_param("COM_OF_LOSS_T").param_value
+        action = link.read_param("COM_OBL_RC_ACT").param_value
         result["COM_OF_LOSS_T"] = loss_t
         result["COM_OBL_RC_ACT"] = action
-        if loss_t is None:
-            raise AssertionError("COM_OF_LOSS_T cannot be read")
         link.wait_health_and_home()
         link.arm_and_take_off()
         hold = link.pos

@@ -20,14 +20,8 @@ def main():
               "velocity_tracked": False, "disarmed": False}
     fence = None
     try:
-        link = c.Link(f"udpin:0.0.0.0:{c.OFFBOARD_PORT + args.instance}", deadline)
-        link.wait_heartbeat()
-        link.wait_health_and_home()
-        home = link.home
-        home_deg = (home.latitude * 1e-7, home.longitude * 1e-7)
-        home_ne = (home.x, home.y)
+        link, home_deg, home_ne = c.take_off_from_home(args, deadline)
         c.log("healthy; home", home_deg, home_ne)
-        link.arm_and_take_off()
         c.log("airborne at", link.pos)
 
         centre_deg = c.offset_deg(home_deg, *c.FENCE_NE)

@@ -14,18 +14,6 @@ import time
 import _common as c
 
 
-def read(link, name, timeout=3.0):
-    for _ in range(3):
-        link.mav.param_request_read_send(c.VEHICLE_SYSTEM, c.VEHICLE_COMPONENT,
-                                         name.encode(), -1)
-        try:
-            return link.wait_msg(f"PARAM_VALUE {name}", "PARAM_VALUE",
-                                 lambda m: m.param_id == name, timeout)
-        except TimeoutError:
-            continue
-    raise TimeoutError(f"no PARAM_VALUE for {name}")
-
-
 def set_param(link, name, value, ptype=9):
     """PARAM_SET, and the PARAM_VALUE echo."""
     link.mav.param_set_send(c.VEHICLE_SYSTEM, c.VEHICLE_COMPONENT, name.encode(), value, ptype)
@@ -41,9 +29,9 @@ def main():
         link = c.Link(f"udpout:127.0.0.1:{c.GCS_LISTEN_PORT + args.instance}", deadline)
         link.wait_heartbeat()
 
-        before = read(link, "MIS_TAKEOFF_ALT")
+        before = link.read_param("MIS_TAKEOFF_ALT")
         echo = set_param(link, "MIS_TAKEOFF_ALT", 3.0)
-        back = read(link, "MIS_TAKEOFF_ALT")
+        back = link.read_param("MIS_TAKEOFF_ALT")
         result["MIS_TAKEOFF_ALT"] = {"before": before.param_value, "echo": echo.param_value,
                                      "read_back": back.param_value, "type": echo.param_type}
         if abs(echo.param_value - 3.0) > 1e-6 or abs(back.param_value - 3.0) > 1e-6:
@@ -52,8 +40,8 @@ def main():
         if echo.param_type != 9:
             raise AssertionError(f"MIS_TAKEOFF_ALT echo param_type {echo.param_type}, not REAL32")
 
-        delta = read(link, "CBF_DELTA").param_value
-        delta1 = read(link, "CBF_DELTA1").param_value
+        delta = link.read_param("CBF_DELTA").param_value
+        delta1 = link.read_param("CBF_DELTA1").param_value
         bad = delta1 + 1.0
         since = time.monotonic()
         echo = set_param(link, "CBF_DELTA", bad)
@@ -61,7 +49,7 @@ def main():
         link.wait_state("a STATUSTEXT after the refused set",
                         lambda: any(t >= since for (t, _, _) in link.statustexts), 2.0)
         texts = [(sev, txt) for (t, sev, txt) in link.statustexts if t >= since]
-        back = read(link, "CBF_DELTA")
+        back = link.read_param("CBF_DELTA")
         result["CBF_DELTA"] = {"old": delta, "CBF_DELTA1": delta1, "asked": bad,
                                "echo": echo.param_value, "read_back": back.param_value,
                                "statustext": [txt for (_, txt) in texts]}

@@ -9,50 +9,17 @@ use cbfly_link::consts::{mav_cmd, mav_result};
 use cbfly_link::messages::{
     AutopilotVersion, CommandAck, CommandLong, HomePosition, LocalPositionNed, MissionAck,
     MissionClearAll, MissionCount, MissionItemInt, MissionRequestInt, Odometry, ParamRequestList,
-    ParamSet, ParamValue, SetPositionTargetLocalNed, Statustext,
+    ParamSet, ParamValue, SetPositionTargetLocalNed,
 };
-use cbfly_link::{encode, Frame, FrameParser, Header, Message, MAX_FRAME_LEN};
+use cbfly_link::Message;
+mod common;
+
 use cbfly_runtime::autopilot::Autopilot;
 use cbfly_runtime::commander::Mode;
 use cbfly_runtime::outbox::Outbox;
 use cbfly_runtime::params::{self, Id, Params};
 use cbfly_runtime::streams::LinkKind;
-
-/// MAVSDK's ids.
-const GCS: (u8, u8) = (245, 190);
-
-fn frame<M: Message>(m: &M) -> Frame {
-    let mut buf = [0u8; MAX_FRAME_LEN];
-    let n = encode(
-        Header {
-            system_id: GCS.0,
-            component_id: GCS.1,
-            sequence: 0,
-        },
-        m,
-        &mut buf,
-    );
-    let mut out = None;
-    FrameParser::new().push(&buf[..n], |f| out = Some(*f));
-    out.expect("one frame")
-}
-
-fn frames(out: &Outbox) -> Vec<Frame> {
-    let mut v = Vec::new();
-    FrameParser::new().push(out.bytes(), |f| v.push(*f));
-    v
-}
-
-fn texts(out: &Outbox) -> Vec<String> {
-    frames(out)
-        .iter()
-        .filter_map(|f| f.decode::<Statustext>())
-        .map(|t| {
-            let end = t.text.iter().position(|&b| b == 0).unwrap_or(50);
-            String::from_utf8_lossy(&t.text[..end]).into_owned()
-        })
-        .collect()
-}
+use common::{frame, frames, texts, GCS};
 
 /// Hands `m` to the autopilot on `link` and returns the replies and the events.
 fn send<M: Message>(ap: &mut Autopilot, link: LinkKind, m: &M) -> Outbox {

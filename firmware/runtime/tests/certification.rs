@@ -5,45 +5,14 @@
 //! refusal; a certified configuration arms.
 
 use cbfly_link::consts::mav_result;
-use cbfly_link::messages::{CommandAck, CommandLong, Odometry, ParamSet, ParamValue, Statustext};
-use cbfly_link::{encode, Frame, FrameParser, Header, Message, MAX_FRAME_LEN};
+use cbfly_link::messages::{CommandAck, CommandLong, Odometry, ParamSet, ParamValue};
+mod common;
+
 use cbfly_runtime::autopilot::Autopilot;
 use cbfly_runtime::outbox::Outbox;
 use cbfly_runtime::params::{Id, Params};
 use cbfly_runtime::streams::LinkKind;
-
-fn frame<M: Message>(m: &M) -> Frame {
-    let mut buf = [0u8; MAX_FRAME_LEN];
-    let n = encode(
-        Header {
-            system_id: 255,
-            component_id: 190,
-            sequence: 0,
-        },
-        m,
-        &mut buf,
-    );
-    let mut out = None;
-    FrameParser::new().push(&buf[..n], |f| out = Some(*f));
-    out.expect("one frame")
-}
-
-fn replies(out: &Outbox) -> Vec<Frame> {
-    let mut frames = Vec::new();
-    FrameParser::new().push(out.bytes(), |f| frames.push(*f));
-    frames
-}
-
-fn texts(out: &Outbox) -> Vec<String> {
-    replies(out)
-        .iter()
-        .filter_map(|f| f.decode::<Statustext>())
-        .map(|t| {
-            let end = t.text.iter().position(|&b| b == 0).unwrap_or(50);
-            String::from_utf8_lossy(&t.text[..end]).into_owned()
-        })
-        .collect()
-}
+use common::{frame, frames, texts};
 
 fn name(id: Id) -> [u8; 16] {
     cbfly_runtime::params::param_id(id as usize)
@@ -65,7 +34,7 @@ fn param_set(ap: &mut Autopilot, id: Id, value: f32) -> (f32, Vec<String>) {
         &mut out,
     );
     ap.drain_events(LinkKind::Sim, &mut out);
-    let echo = replies(&out)
+    let echo = frames(&out)
         .iter()
         .find_map(|f| f.decode::<ParamValue>())
         .expect("PARAM_VALUE echo")
@@ -171,7 +140,7 @@ fn arm(ap: &mut Autopilot) -> (u8, Vec<String>) {
         &mut out,
     );
     ap.drain_events(LinkKind::Sim, &mut out);
-    let ack = replies(&out)
+    let ack = frames(&out)
         .iter()
         .find_map(|f| f.decode::<CommandAck>())
         .expect("COMMAND_ACK");
@@ -220,7 +189,7 @@ fn arming_is_denied_without_a_vehicle_state() {
         &mut out,
     );
     ap.drain_events(LinkKind::Sim, &mut out);
-    let ack = replies(&out)
+    let ack = frames(&out)
         .iter()
         .find_map(|f| f.decode::<CommandAck>())
         .expect("COMMAND_ACK");
