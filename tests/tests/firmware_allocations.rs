@@ -1,16 +1,20 @@
 //! The firmware's whole tick allocates nothing once running, transport I/O included: the
 //! executive (decode, commander, reference, controller, mixer, diagnostics, encode, send) on
 //! its own thread, flying Example 4 in lockstep against the real simulator bridge on another
-//! thread, over UDP (zero) and over iceoryx2 (one, inside iceoryx2's sample loan). The counting allocator counts per thread, so only the
+//! thread, over UDP (zero), over UDP while the client links stream to their remotes and
+//! answer a client that sends setpoints and requests all along (zero), and over iceoryx2
+//! (one, inside iceoryx2's sample loan). The counting allocator counts per thread, so only the
 //! firmware thread's allocations are measured, over ≥ 10 000 ticks after a warm-up.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
+use cbfly_link::transport::ClientSocket;
 use cbfly_link::transport::{open, Role, TransportSpec};
 use cbfly_runtime::autopilot::Autopilot;
-use cbfly_runtime::executive::{Executive, Timing};
+use cbfly_runtime::executive::{ClientLink, Executive, Timing};
+use cbfly_runtime::streams::LinkKind;
 use cbfly_sim::scenario::Scenario;
 use cbfly_sim::sitl::bridge::{self, Firmware, SitlOptions};
 use cbfly_tests::alloc_counter::{allocations_during, CountingAllocator};
@@ -25,15 +29,90 @@ const MEASURED_TICKS: u32 = 10_000;
 /// `Publisher::loan_uninit` allocates one `Arc` per sample it loans; the firmware sends one
 /// burst per tick).
 fn fly(spec: TransportSpec, sim_spec: TransportSpec, tag: &str, per_tick: usize) {
+    fly_with(spec, sim_spec, tag, per_tick, false)
+}
+
+/// A client on the firmware's API link: every 5 ms a setpoint and a REQUEST_MESSAGE, and
+/// whatever the firmware streams read and dropped, until `done`.
+fn client(api: std::net::SocketAddr, listener: std::net::UdpSocket, done: Arc<AtomicBool>) {
+    use cbfly_link::messages::{CommandLong, SetPositionTargetLocalNed};
+    use cbfly_link::{encode, Header, MAX_FRAME_LEN};
+    listener.set_nonblocking(true).unwrap();
+    let mut buf = [0u8; 65536];
+    let mut f = [0u8; MAX_FRAME_LEN];
+    let h = Header {
+        system_id: 245,
+        component_id: 190,
+        sequence: 0,
+    };
+    while !done.load(Ordering::Relaxed) {
+        let n = encode(
+            h,
+            &SetPositionTargetLocalNed {
+                target_system: 1,
+                target_component: 1,
+                coordinate_frame: 1,
+                type_mask: 2552,
+                z: -2.0,
+                ..Default::default()
+            },
+            &mut f,
+        );
+        let _ = listener.send_to(&f[..n], api);
+        let n = encode(
+            h,
+            &CommandLong {
+                target_system: 1,
+                target_component: 1,
+                command: 512,
+                param1: 32.0,
+                ..Default::default()
+            },
+            &mut f,
+        );
+        let _ = listener.send_to(&f[..n], api);
+        while listener.recv(&mut buf).is_ok() {}
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+fn fly_with(
+    spec: TransportSpec,
+    sim_spec: TransportSpec,
+    tag: &str,
+    per_tick: usize,
+    clients: bool,
+) {
     let scenario_path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../host-sim/scenarios/example4-quadrotor-dfl.toml");
     let mut scenario = Scenario::load(&scenario_path).unwrap();
     scenario.ticks = 12_000;
     let done = Arc::new(AtomicBool::new(false));
     let done_fw = done.clone();
+    // With `clients`: the API and ground-station links, each streaming to a listener, and a
+    // client thread talking to the API link all along.
+    let mut client_thread = None;
+    let client_sockets = clients.then(|| {
+        let loopback = std::net::SocketAddr::from(([127, 0, 0, 1], 0));
+        let api_listener = std::net::UdpSocket::bind(loopback).unwrap();
+        let gcs_listener = std::net::UdpSocket::bind(loopback).unwrap();
+        let api = ClientSocket::bind(loopback, api_listener.local_addr().unwrap()).unwrap();
+        let gcs = ClientSocket::bind(loopback, gcs_listener.local_addr().unwrap()).unwrap();
+        let api_addr = api.local_addr().unwrap();
+        let d = done.clone();
+        client_thread = Some(std::thread::spawn(move || {
+            client(api_addr, api_listener, d);
+            drop(gcs_listener);
+        }));
+        (api, gcs)
+    });
     let fw = std::thread::spawn(move || {
         let mut link = open(&spec, Role::Firmware).unwrap();
         let mut exec = Executive::new(Autopilot::new(), Timing::Lockstep, true);
+        if let Some((api, gcs)) = client_sockets {
+            exec.add_client_link(ClientLink::new(LinkKind::Api, api));
+            exec.add_client_link(ClientLink::new(LinkKind::Gcs, gcs));
+        }
         let mut ticks = 0u32;
         while ticks < WARM_UP_TICKS {
             ticks += exec
@@ -66,6 +145,9 @@ fn fly(spec: TransportSpec, sim_spec: TransportSpec, tag: &str, per_tick: usize)
     let run = bridge::run(&scenario, &opts, &tlog, &mut |_| {}).unwrap();
     done.store(true, Ordering::Relaxed);
     let (allocs, measured) = fw.join().unwrap();
+    if let Some(t) = client_thread {
+        t.join().unwrap();
+    }
     assert!(run.error.is_none(), "{tag}: {:?}", run.error);
     assert!(measured >= MEASURED_TICKS);
     // One send per tick, plus the 1 Hz heartbeat's own sends (at most one per 500 ticks here).
@@ -85,6 +167,17 @@ fn firmware_tick_over_udp_allocates_nothing() {
         .port();
     let spec: TransportSpec = format!("udp:127.0.0.1:{port}").parse().unwrap();
     fly(spec.clone(), spec, "udp", 0);
+}
+
+#[test]
+fn firmware_tick_with_client_links_serving_a_client_allocates_nothing() {
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let spec: TransportSpec = format!("udp:127.0.0.1:{port}").parse().unwrap();
+    fly_with(spec.clone(), spec, "udp+clients", 0, true);
 }
 
 #[test]
