@@ -214,44 +214,39 @@ fn stream_intervals_are_per_link() {
     assert_eq!(count, (10, 1));
 }
 
-#[test]
-fn request_message_answers_at_once() {
-    let mut ap = Autopilot::new();
-    let out = send(
-        &mut ap,
+/// REQUEST_MESSAGE for `id` on the API link: the replies.
+fn request_message(ap: &mut Autopilot, id: u32) -> Outbox {
+    send(
+        ap,
         LinkKind::Api,
         &CommandLong {
             target_system: 1,
             target_component: 1,
             command: mav_cmd::REQUEST_MESSAGE,
-            param1: AutopilotVersion::ID as f32,
+            param1: id as f32,
             ..Default::default()
         },
-    );
+    )
+}
+
+#[test]
+fn request_message_answers_at_once() {
+    let mut ap = Autopilot::new();
+    let out = request_message(&mut ap, AutopilotVersion::ID);
     let v = frames(&out)
         .iter()
         .find_map(|f| f.decode::<AutopilotVersion>())
         .expect("AUTOPILOT_VERSION");
     assert_eq!(v.capabilities, cbfly_runtime::commands::CAPABILITIES);
     // No home before the first state; with one, HOME_POSITION comes at once.
-    let (ack, _) = command(
-        &mut ap,
-        mav_cmd::REQUEST_MESSAGE,
-        [HomePosition::ID as f32, 0.0, 0.0],
-    );
+    let out = request_message(&mut ap, HomePosition::ID);
+    let ack = frames(&out)
+        .iter()
+        .find_map(|f| f.decode::<CommandAck>())
+        .expect("an ACK");
     assert_eq!(ack.result, mav_result::TEMPORARILY_REJECTED);
     send(&mut ap, LinkKind::Sim, &odometry());
-    let out = send(
-        &mut ap,
-        LinkKind::Api,
-        &CommandLong {
-            target_system: 1,
-            target_component: 1,
-            command: mav_cmd::REQUEST_MESSAGE,
-            param1: HomePosition::ID as f32,
-            ..Default::default()
-        },
-    );
+    let out = request_message(&mut ap, HomePosition::ID);
     let h = frames(&out)
         .iter()
         .find_map(|f| f.decode::<HomePosition>())

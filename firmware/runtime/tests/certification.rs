@@ -124,9 +124,12 @@ fn odometry() -> Odometry {
     }
 }
 
-fn arm(ap: &mut Autopilot) -> (u8, Vec<String>) {
+/// ARM, after a vehicle state when `with_state`: the ACK's result and the STATUSTEXTs.
+fn arm_with(ap: &mut Autopilot, with_state: bool) -> (u8, Vec<String>) {
     let mut out = Outbox::default();
-    ap.handle(&frame(&odometry()), LinkKind::Sim, 0, &mut out);
+    if with_state {
+        ap.handle(&frame(&odometry()), LinkKind::Sim, 0, &mut out);
+    }
     ap.handle(
         &frame(&CommandLong {
             target_system: 1,
@@ -145,6 +148,10 @@ fn arm(ap: &mut Autopilot) -> (u8, Vec<String>) {
         .find_map(|f| f.decode::<CommandAck>())
         .expect("COMMAND_ACK");
     (ack.result, texts(&out))
+}
+
+fn arm(ap: &mut Autopilot) -> (u8, Vec<String>) {
+    arm_with(ap, true)
 }
 
 #[test]
@@ -175,26 +182,12 @@ fn an_uncertified_configuration_is_refused_at_start_up_as_a_whole() {
 #[test]
 fn arming_is_denied_without_a_vehicle_state() {
     let mut ap = Autopilot::new();
-    let mut out = Outbox::default();
-    ap.handle(
-        &frame(&CommandLong {
-            target_system: 1,
-            target_component: 1,
-            command: 400,
-            param1: 1.0,
-            ..Default::default()
-        }),
-        LinkKind::Sim,
-        0,
-        &mut out,
+    let (result, t) = arm_with(&mut ap, false);
+    assert_eq!(result, mav_result::DENIED);
+    assert!(
+        t.contains(&"arming refused: no vehicle state".to_string()),
+        "{t:?}"
     );
-    ap.drain_events(LinkKind::Sim, &mut out);
-    let ack = frames(&out)
-        .iter()
-        .find_map(|f| f.decode::<CommandAck>())
-        .expect("COMMAND_ACK");
-    assert_eq!(ack.result, mav_result::DENIED);
-    assert!(texts(&out).contains(&"arming refused: no vehicle state".to_string()));
     assert!(!ap.commander().armed);
 }
 
