@@ -14,6 +14,7 @@
 //! - [`sitl`]: software in the loop, the simulator's side of the link to a real firmware.
 //! - [`cli`]: the `cbfly-sim` command line; the binary (`src/main.rs`) only calls it.
 
+pub mod bench;
 pub mod cli;
 pub mod closed_loop;
 pub mod output;

@@ -32,6 +32,7 @@ use crate::sitl::live::MAX_INSTANCE;
 use crate::sitl::step::FirmwareReport;
 use crate::summary::FirmwareSummary;
 
+pub mod bench;
 pub mod run;
 pub mod sitl;
 pub mod sweep;
@@ -72,6 +73,11 @@ pub enum Command {
     /// until SIGINT or SIGTERM (PX4's `make px4_sitl`). Prints one `ready` line with the
     /// firmware's client ports; on stop writes DIR (default out/<scenario name>-sitl/).
     Sitl(SitlArgs),
+    /// Measure every timing figure of docs/benchmarks.md in one run: the firmware tick by
+    /// stage, the filter against QP solvers, real-time loop quality against cyclictest,
+    /// lockstep throughput per transport, in-process throughput, the Cortex-M4F footprint.
+    /// Writes DIR (default out/bench/): bench.json, benchmarks.md and its charts.
+    Bench(BenchArgs),
     /// The firmware itself, as cbfly-fw ARGS... (`cbfly-sim firmware --help` for its options).
     #[command(disable_help_flag = true)]
     Firmware {
@@ -79,6 +85,32 @@ pub enum Command {
         #[arg(trailing_var_arg = true, allow_hyphen_values = true, num_args = 0..)]
         args: Vec<String>,
     },
+}
+
+/// `cbfly-sim bench`.
+#[derive(Debug, Clone, Args)]
+pub struct BenchArgs {
+    /// Shorter runs: the whole bench in under a minute (figures noisier; the page goes to DIR
+    /// only).
+    #[arg(long)]
+    pub quick: bool,
+    /// Where bench.json, benchmarks.md and the charts go.
+    #[arg(long, value_name = "DIR", default_value = "out/bench")]
+    pub out: PathBuf,
+    /// The page to regenerate as well [default: docs/benchmarks.md of the checkout this binary
+    /// was built from, in a full run; none with --quick].
+    #[arg(long, value_name = "FILE")]
+    pub doc: Option<PathBuf>,
+    /// Do not regenerate any page but DIR/benchmarks.md.
+    #[arg(long, conflicts_with = "doc")]
+    pub no_doc: bool,
+    /// Run only the sections whose id contains ID (tick, qp, realtime, lockstep, throughput,
+    /// footprint); may be repeated.
+    #[arg(long, value_name = "ID")]
+    pub only: Vec<String>,
+    /// No progress lines.
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 /// Where the firmware runs (`--firmware`).
@@ -258,6 +290,7 @@ where
         Some(Command::Run(a)) => run::main(a),
         Some(Command::Sweep(a)) => sweep::main(&a),
         Some(Command::Sitl(a)) => sitl::main(a),
+        Some(Command::Bench(a)) => bench::main(&a),
         Some(Command::Firmware { args }) => cbfly_runtime::cli::main(args),
         None => {
             let _ = Cli::command().print_help();
