@@ -22,6 +22,7 @@ pub mod barrier;
 pub mod control;
 pub mod error;
 mod flags;
+pub mod probe;
 pub mod real;
 pub mod reference;
 pub mod tracking;

@@ -20,6 +20,7 @@
 //!   or attitude loop, mixer); the land detector; diagnostics (DEBUG_FLOAT_ARRAY) and
 //!   HIL_ACTUATOR_CONTROLS. The barrier filter acts in every mode.
 
+use cbfly_core::probe::{NoProbe, Stage, StageProbe};
 use core::fmt::Write;
 
 use cbfly_core::reference::ReferenceSample;
@@ -1010,6 +1011,32 @@ impl Autopilot {
         compute_us: &dyn Fn() -> f32,
         out: &mut Outbox,
     ) -> TickOutput {
+        self.tick_probed(
+            time_us,
+            lockstep,
+            link_errors,
+            deadline_misses,
+            compute_us,
+            out,
+            &mut NoProbe,
+        )
+    }
+
+    /// [`tick`](Self::tick) with stage marks for a timing probe ([`Stage`]: commander,
+    /// reference, law, filter, mixer, monitor, encode, in that order; the caller marks the
+    /// decode before it and the end after it). The same computation, bit for bit.
+    #[allow(clippy::too_many_arguments)]
+    pub fn tick_probed<P: StageProbe>(
+        &mut self,
+        time_us: u64,
+        lockstep: bool,
+        link_errors: u32,
+        deadline_misses: u32,
+        compute_us: &dyn Fn() -> f32,
+        out: &mut Outbox,
+        probe: &mut P,
+    ) -> TickOutput {
+        probe.enter(Stage::Commander);
         let nominal_dt = 1.0 / self.params.get(Id::COM_RATE_HZ);
         let dt_s = match self.last_tick_us {
             Some(last) if time_us > last => {
@@ -1049,12 +1076,13 @@ impl Autopilot {
             if self.applied_mode != Some(self.commander.mode) {
                 self.apply_mode_target(&s.body);
             }
-            ran = self.control(&s.body, time_us, dt_s, &mut output);
+            ran = self.control(&s.body, time_us, dt_s, &mut output, probe);
         } else if self.flight.is_some() {
             // Idle on the ground (or disarmed): the controller is dropped.
             self.flight = None;
             self.guidance = None;
         }
+        probe.enter(Stage::Monitor);
         // The land detector and the take-off check, for the next tick's commander.
         if let Some(s) = state {
             let p = &self.params;
@@ -1090,6 +1118,7 @@ impl Autopilot {
         d.mode = self.commander.mode_word();
         d.link_errors = link_errors;
         d.deadline_misses = deadline_misses;
+        probe.enter(Stage::Encode);
         d.compute_us = compute_us();
         out.push::<DebugFloatArray>(&d.to_message(time_us));
         out.push(&HilActuatorControls {
@@ -1102,16 +1131,18 @@ impl Autopilot {
     }
 
     /// The reference and the controller; false when no controller is engaged.
-    fn control(
+    fn control<P: StageProbe>(
         &mut self,
         body: &BodyState,
         time_us: u64,
         dt_s: f32,
         output: &mut TickOutput,
+        probe: &mut P,
     ) -> bool {
         let Some(flight) = self.flight.as_mut() else {
             return false;
         };
+        probe.enter(Stage::Reference);
         let t_s = (time_us.saturating_sub(self.engaged_at_us)) as f32 * 1e-6;
         let (table, _) = self.obstacles.table();
         let mut steered = None;
@@ -1131,7 +1162,7 @@ impl Autopilot {
                 None => ReferenceSample::at_rest(body.pos_ned_m, 0.0),
             },
         };
-        *output = flight.step(body, &r, table, dt_s);
+        *output = flight.step_probed(body, &r, table, dt_s, probe);
         let d = &mut output.diag;
         match &steered {
             Some(st) => {

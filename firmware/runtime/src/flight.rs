@@ -32,6 +32,7 @@ use cbfly_core::control::unicycle::{
     SpeedCompensator, UnicycleController, UnicycleFlags, UnicycleLimits, UnicyclePose,
 };
 use cbfly_core::error::ParamError;
+use cbfly_core::probe::{NoProbe, Stage, StageProbe};
 use cbfly_core::reference::ellipse::Ellipse;
 use cbfly_core::reference::governor::{steer, Governor, GovernorConfig, GovernorOutput};
 use cbfly_core::reference::helix::Helix;
@@ -983,6 +984,22 @@ impl Flight {
         obstacles: &[Obstacle<f32>],
         dt_s: f32,
     ) -> TickOutput {
+        self.step_probed(state, r, obstacles, dt_s, &mut NoProbe)
+    }
+
+    /// [`step`](Self::step) with stage marks for a timing probe: [`Stage::Law`] at the start,
+    /// [`Stage::Filter`] and back around the barrier filter (inside the law),
+    /// [`Stage::Mixer`] before the mixer and [`Stage::Monitor`] after it. The same
+    /// computation, bit for bit.
+    pub fn step_probed<P: StageProbe>(
+        &mut self,
+        state: &BodyState,
+        r: &ReferenceSample<f32>,
+        obstacles: &[Obstacle<f32>],
+        dt_s: f32,
+        probe: &mut P,
+    ) -> TickOutput {
+        probe.enter(Stage::Law);
         let mut d = TickDiagnostics {
             ref_pos_ned_m: r.pos_ned_m.into(),
             ref_yaw_rad: r.yaw_rad,
@@ -1001,7 +1018,7 @@ impl Flight {
         let filter: FilterDiagnostics<f32> = match &mut self.law {
             Law::PointMass(c) => {
                 let z = [state.pos_ned_m, state.vel_ned_m_s];
-                let out = c.step(&z, r, obstacles);
+                let out = c.step_probed(&z, r, obstacles, probe);
                 d.command_ned = out.accel_ned_m_s2.into();
                 d.nominal_ned = out.nominal_ned_m_s2.into();
                 d.nominal_limited = out.nominal_limited;
@@ -1018,7 +1035,7 @@ impl Flight {
                     pos_ned_m: state.pos_ned_m,
                     heading_rad: heading_rad(&rot),
                 };
-                let out = controller.step(compensator, &pose, r, obstacles, dt_s);
+                let out = controller.step_probed(compensator, &pose, r, obstacles, dt_s, probe);
                 d.command_ned = out.accel_ned_m_s2.into();
                 d.controller_flags = u32::from(out.flags.bits());
                 d.nominal_limited = out.flags.contains(UnicycleFlags::NOMINAL_LIMITED);
@@ -1029,7 +1046,7 @@ impl Flight {
                 out.filter
             }
             Law::Hierarchical(c) => {
-                let out = c.step_with_disturbance(state, r, obstacles, &disturbance);
+                let out = c.step_probed(state, r, obstacles, &disturbance, probe);
                 d.command_ned = out.accel_cmd_ned_m_s2.into();
                 d.nominal_ned = out.accel_nominal_ned_m_s2.into();
                 d.controller_flags = u32::from(out.flags.bits());
@@ -1038,6 +1055,7 @@ impl Flight {
                 d.envelope_left = out.flags.contains(HierarchicalFlags::TILT_LIMITED)
                     || out.flags.contains(HierarchicalFlags::THRUST_LIMITED);
                 applied_thrust_n = Some(out.command.thrust_n);
+                probe.enter(Stage::Mixer);
                 if let Some(m) = &self.mixer {
                     let mix = m.mix_command(&out.command);
                     controls[..4].copy_from_slice(&mix.motor_commands);
@@ -1050,13 +1068,14 @@ impl Flight {
                 controller,
                 compensator,
             } => {
-                let out = controller.step_with_disturbance(
+                let out = controller.step_probed(
                     compensator,
                     state,
                     r,
                     obstacles,
                     &disturbance,
                     dt_s,
+                    probe,
                 );
                 d.command_ned = out.snap_ned_m_s4.into();
                 d.nominal_ned = out.nominal_snap_ned_m_s4.into();
@@ -1067,6 +1086,7 @@ impl Flight {
                     || out.flags.contains(DflFlags::THRUST_GUARD)
                     || (out.flat.chain[2] - disturbance).norm() > self.envelope_m_s2;
                 applied_thrust_n = Some(out.command.thrust_n);
+                probe.enter(Stage::Mixer);
                 if let Some(m) = &self.mixer {
                     let mix = m.mix_command(&out.command);
                     compensator.accept_applied(mix.applied_thrust_n);
@@ -1077,6 +1097,7 @@ impl Flight {
                 out.filter
             }
         };
+        probe.enter(Stage::Monitor);
         d.envelope_left |= d.saturated;
         self.envelope_left = d.envelope_left;
         if let (Some((o, quad)), Some(f)) = (&mut self.observer, applied_thrust_n) {

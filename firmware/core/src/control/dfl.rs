@@ -75,6 +75,7 @@
 //! pushing into the saturation; the next step clamps f into the guards again if needed. A thrust
 //! inside the tolerance (mixer rounding) changes nothing.
 
+use crate::probe::{NoProbe, Stage, StageProbe};
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 
 use crate::barrier::{BarrierFilter, BarrierGains, Chain, FilterDiagnostics, Obstacle};
@@ -673,6 +674,31 @@ impl<T: Real> DflController<T> {
         disturbance_ned_m_s2: &Vector3<T>,
         dt_s: T,
     ) -> DflOutput<T> {
+        self.step_probed(
+            compensator,
+            state,
+            reference,
+            obstacles,
+            disturbance_ned_m_s2,
+            dt_s,
+            &mut NoProbe,
+        )
+    }
+
+    /// [`step_with_disturbance`](Self::step_with_disturbance) with stage marks: `probe` hears
+    /// [`Stage::Filter`] just before the barrier filter and [`Stage::Law`] right after it
+    /// (the caller marks the law's start). The same computation, bit for bit.
+    #[allow(clippy::too_many_arguments)]
+    pub fn step_probed<P: StageProbe>(
+        &self,
+        compensator: &mut ThrustCompensator<T>,
+        state: &RigidBodyState<T>,
+        reference: &ReferenceSample<T>,
+        obstacles: &[Obstacle<T>],
+        disturbance_ned_m_s2: &Vector3<T>,
+        dt_s: T,
+        probe: &mut P,
+    ) -> DflOutput<T> {
         let zero = T::zero();
         let mut flags = DflFlags::empty();
         let (f_min, f_max) = (self.limits.min_thrust_n, self.limits.max_thrust_n);
@@ -717,7 +743,9 @@ impl<T: Real> DflController<T> {
         if limited {
             flags.insert(DflFlags::NOMINAL_LIMITED);
         }
+        probe.enter(Stage::Filter);
         let filtered = self.filter.apply(&flat.chain, u_star, obstacles);
+        probe.enter(Stage::Law);
         let w = filtered.command;
         let u_star = if all_finite(&u_star) {
             u_star

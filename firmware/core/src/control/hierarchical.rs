@@ -33,6 +33,7 @@
 //! position/velocity/acceleration gives u* = 0 (the filter still runs) and a non-finite heading
 //! keeps the current heading; each is flagged in [`HierarchicalFlags`].
 
+use crate::probe::{NoProbe, Stage, StageProbe};
 use nalgebra::{Rotation3, Vector3};
 
 use crate::barrier::{
@@ -289,6 +290,26 @@ impl<T: Real> HierarchicalController<T> {
         obstacles: &[Obstacle<T>],
         disturbance_ned_m_s2: &Vector3<T>,
     ) -> HierarchicalOutput<T> {
+        self.step_probed(
+            state,
+            reference,
+            obstacles,
+            disturbance_ned_m_s2,
+            &mut NoProbe,
+        )
+    }
+
+    /// [`step_with_disturbance`](Self::step_with_disturbance) with stage marks: `probe` hears
+    /// [`Stage::Filter`] just before the barrier filter and [`Stage::Law`] right after it.
+    /// The same computation, bit for bit.
+    pub fn step_probed<P: StageProbe>(
+        &self,
+        state: &RigidBodyState<T>,
+        reference: &ReferenceSample<T>,
+        obstacles: &[Obstacle<T>],
+        disturbance_ned_m_s2: &Vector3<T>,
+        probe: &mut P,
+    ) -> HierarchicalOutput<T> {
         let mut flags = HierarchicalFlags::empty();
         if !state.is_finite() {
             flags.insert(HierarchicalFlags::NON_FINITE_STATE);
@@ -316,7 +337,9 @@ impl<T: Real> HierarchicalController<T> {
         }
 
         // 2. The r = 2 filter on (p, v).
+        probe.enter(Stage::Filter);
         let filtered = self.filter.apply(&z, u_star, obstacles);
+        probe.enter(Stage::Law);
         let a_d = filtered.command;
 
         // 3. Thrust vector and tilt limit.

@@ -6,6 +6,7 @@
 //! output is still exactly the CBF-QP solution for the limited nominal command; the filtered
 //! command itself is not limited, because cutting it would void the barrier guarantee.
 
+use crate::probe::{NoProbe, Stage, StageProbe};
 use nalgebra::Vector3;
 
 use crate::barrier::{BarrierFilter, Chain, FilterDiagnostics, Obstacle};
@@ -66,11 +67,25 @@ impl<T: Real> PointMassController<T> {
         reference: &ReferenceSample<T>,
         obstacles: &[Obstacle<T>],
     ) -> PointMassOutput<T> {
+        self.step_probed(z, reference, obstacles, &mut NoProbe)
+    }
+
+    /// [`step`](Self::step) with stage marks: `probe` hears [`Stage::Filter`] just before the
+    /// barrier filter and [`Stage::Law`] right after it. The same computation, bit for bit.
+    pub fn step_probed<P: StageProbe>(
+        &self,
+        z: &Chain<T, 2>,
+        reference: &ReferenceSample<T>,
+        obstacles: &[Obstacle<T>],
+        probe: &mut P,
+    ) -> PointMassOutput<T> {
         let (nominal, nominal_limited) = clamp_norm(
             self.tracking.command(reference, z),
             self.max_nominal_accel_m_s2,
         );
+        probe.enter(Stage::Filter);
         let out = self.filter.apply(z, nominal, obstacles);
+        probe.enter(Stage::Law);
         PointMassOutput {
             accel_ned_m_s2: out.command,
             nominal_ned_m_s2: nominal,

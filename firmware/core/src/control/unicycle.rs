@@ -19,6 +19,7 @@
 //! sent to the robot is the step's mean ξ + a·dt/2, so that a zero-order hold of (v, ω) matches
 //! the ramp of ξ to second order in dt.
 
+use crate::probe::{NoProbe, Stage, StageProbe};
 use nalgebra::Vector3;
 
 use crate::barrier::{BarrierFilter, FilterDiagnostics, Obstacle};
@@ -172,6 +173,20 @@ impl<T: Real> UnicycleController<T> {
         obstacles: &[Obstacle<T>],
         dt_s: T,
     ) -> UnicycleOutput<T> {
+        self.step_probed(compensator, pose, reference, obstacles, dt_s, &mut NoProbe)
+    }
+
+    /// [`step`](Self::step) with stage marks: `probe` hears [`Stage::Filter`] just before the
+    /// barrier filter and [`Stage::Law`] right after it. The same computation, bit for bit.
+    pub fn step_probed<P: StageProbe>(
+        &self,
+        compensator: &mut SpeedCompensator<T>,
+        pose: &UnicyclePose<T>,
+        reference: &ReferenceSample<T>,
+        obstacles: &[Obstacle<T>],
+        dt_s: T,
+        probe: &mut P,
+    ) -> UnicycleOutput<T> {
         let mut flags = UnicycleFlags::empty();
         let finite = pose.pos_ned_m.x.is_finite()
             && pose.pos_ned_m.y.is_finite()
@@ -191,7 +206,9 @@ impl<T: Real> UnicycleController<T> {
         if limited {
             flags.insert(UnicycleFlags::NOMINAL_LIMITED);
         }
+        probe.enter(Stage::Filter);
         let out = self.filter.apply(&z, nominal, obstacles);
+        probe.enter(Stage::Law);
         if !finite {
             flags.insert(UnicycleFlags::NON_FINITE_STATE);
             compensator.speed_m_s = T::zero();
