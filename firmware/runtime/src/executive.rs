@@ -32,7 +32,7 @@ use crate::autopilot::Autopilot;
 use crate::outbox::Outbox;
 use crate::streams::LinkKind;
 
-mod realtime;
+pub mod realtime;
 
 /// A client link: its socket, parser and outbox (own sequence numbers).
 pub struct ClientLink {
