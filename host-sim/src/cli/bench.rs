@@ -10,6 +10,18 @@ use crate::bench::{self, BenchOptions};
 /// Runs `cbfly-sim bench` with `args`. Exit status 1 when a section failed or the outputs
 /// could not be written.
 pub fn main(args: &BenchArgs) -> ExitCode {
+    if let Some(tlog) = &args.replay_tlog {
+        return match bench::tick::callgrind_child(tlog) {
+            Ok(kept) => {
+                println!("kept cycles: {kept}");
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("cbfly-sim bench --replay-tlog: {e}");
+                ExitCode::from(1)
+            }
+        };
+    }
     let default_doc = Path::new(env!("CARGO_MANIFEST_DIR"))
         .parent()
         .map(|r| r.join("docs").join("benchmarks.md"))

@@ -111,6 +111,10 @@ pub struct BenchArgs {
     /// No progress lines.
     #[arg(long)]
     pub quiet: bool,
+    /// (Internal: the tick section's child under callgrind.) Replay the simulator's frames of
+    /// this flight log into a fresh autopilot, print the kept cycles and exit.
+    #[arg(long, value_name = "TLOG", hide = true)]
+    pub replay_tlog: Option<PathBuf>,
 }
 
 /// Where the firmware runs (`--firmware`).
