@@ -17,6 +17,7 @@ use std::time::Instant;
 
 use serde_json::Value;
 
+pub mod batch;
 pub mod chart;
 pub mod footprint;
 pub mod lockstep;
