@@ -1,0 +1,235 @@
+//! # cbfly-stack
+//!
+//! Runs the measured scenario ([`cbfly_bench_mcu::scenario`]) on the Cortex-M4F under QEMU
+//! and prints, over semihosting, one `cbfly-stack KEY=VALUE` line per figure, then exits:
+//!
+//! - the stack of each cycle ([`Firmware::cycle`]: decode, tick, encode, housekeeping),
+//!   measured by painting ([`paint`]) before it and finding the deepest overwritten word
+//!   after it; the maximum per phase: the set-up (its first poll runs the pre-arm check, ARM
+//!   re-checks), the first tick (it engages: builds and certifies the controller) and the
+//!   ticks in flight after it;
+//! - SysTick counts per cycle and the calibration of counts to instructions ([`clock`]); in
+//!   flight also the counts of two parts of it done again apart: framing the datagram (the
+//!   parser's scan and CRC checks, no message decoded) and encoding the tick's two replies
+//!   (DEBUG_FLOAT_ARRAY and HIL_ACTUATOR_CONTROLS);
+//! - what the run did: actuator messages answered, ticks with the filter active.
+//!
+//! ```sh
+//! qemu-system-arm -cpu cortex-m4 -machine mps2-an386 -nographic \
+//!   -semihosting-config enable=on,target=native -icount shift=0 -kernel ELF
+//! ```
+//!
+//! On the host it is an empty program.
+#![cfg_attr(target_os = "none", no_std, no_main)]
+
+#[cfg(target_os = "none")]
+mod clock;
+#[cfg(target_os = "none")]
+mod paint;
+
+#[cfg(target_os = "none")]
+mod image {
+    use super::{clock, paint};
+    use cbfly_bench_mcu::firmware::{Cycle, Firmware};
+    use cbfly_bench_mcu::scenario::{Scenario, SETUP_STEPS};
+    use cbfly_link::diag::TickDiagnostics;
+    use cbfly_link::messages::HilActuatorControls;
+    use cbfly_link::FrameParser;
+    use cbfly_runtime::outbox::Outbox;
+    use core::hint::black_box;
+    use core::panic::PanicInfo;
+    use cortex_m_rt::entry;
+    use cortex_m_semihosting::{debug, hprintln};
+
+    /// Ticks run after the set-up (0.6 s of flight at 1 kHz).
+    const TICKS: usize = 600;
+
+    #[panic_handler]
+    fn panic(info: &PanicInfo) -> ! {
+        hprintln!("cbfly-stack panic: {}", info);
+        debug::exit(debug::EXIT_FAILURE);
+        loop {
+            cortex_m::asm::wfi();
+        }
+    }
+
+    /// One cycle's measurements.
+    struct Measured {
+        cycle: Cycle,
+        /// Deepest stack below the caller's stack pointer \[bytes\]; `None`: it reached the
+        /// bottom of the painted region.
+        stack_bytes: Option<u32>,
+        /// SysTick counts.
+        counts: u32,
+    }
+
+    /// The cycle as a function pointer, called through `black_box` so it is never inlined
+    /// into [`measure`] (whose stack pointer is the reference).
+    type CycleFn = fn(&mut Firmware, &[u8], u64) -> Cycle;
+
+    fn cycle(fw: &mut Firmware, datagram: &[u8], now_us: u64) -> Cycle {
+        fw.cycle(datagram, now_us)
+    }
+
+    #[inline(never)]
+    fn measure(fw: &mut Firmware, datagram: &[u8], now_us: u64) -> Measured {
+        let run: CycleFn = black_box(cycle as CycleFn);
+        let painted = paint::paint();
+        let sp = cortex_m::register::msp::read() as usize;
+        let (cycle, counts) = clock::counted(|| run(fw, datagram, now_us));
+        let stack_bytes = match painted.lowest_written() {
+            Some(a) if a > painted.bottom() => Some((sp - a) as u32),
+            Some(_) => None,
+            None => Some(0),
+        };
+        Measured {
+            cycle,
+            stack_bytes,
+            counts,
+        }
+    }
+
+    /// The largest of the stack depths (`None` wins: an overflow of the measurement).
+    fn deepest(a: Option<Option<u32>>, b: Option<u32>) -> Option<Option<u32>> {
+        Some(match (a, b) {
+            (None, b) => b,
+            (Some(None), _) | (_, None) => None,
+            (Some(Some(x)), Some(y)) => Some(x.max(y)),
+        })
+    }
+
+    fn print_stack(key: &str, v: Option<Option<u32>>) {
+        match v.flatten() {
+            Some(b) => hprintln!("cbfly-stack {}={}", key, b),
+            None => hprintln!("cbfly-stack {}=overflow", key),
+        }
+    }
+
+    /// Frames `datagram` and checks each frame's CRC, reading no message (the part of the
+    /// link decode before the autopilot's); returns the payload bytes seen.
+    #[inline(never)]
+    fn frame_count(datagram: &[u8]) -> u32 {
+        let mut parser = FrameParser::new();
+        let mut n = 0;
+        parser.push(black_box(datagram), |f| {
+            n += black_box(f).payload().len() as u32
+        });
+        parser.end_of_datagram(|_| n += 1);
+        n
+    }
+
+    /// The tick's two replies encoded into `out`, as the tick encodes them.
+    #[inline(never)]
+    fn encode_replies(out: &mut Outbox, diag: &TickDiagnostics, controls: &[f32; 16], t_us: u64) {
+        out.push(&diag.to_message(t_us));
+        out.push(&HilActuatorControls {
+            time_usec: t_us,
+            flags: 1,
+            controls: *controls,
+            mode: 0x81,
+        });
+    }
+
+    /// The median of `v` (sorted in place).
+    fn median(v: &mut [u32]) -> u32 {
+        v.sort_unstable();
+        v[(v.len() - 1) / 2]
+    }
+
+    /// Actuator messages for `t_us` in `bytes`.
+    fn actuators_at(bytes: &[u8], t_us: u64) -> u32 {
+        let mut n = 0;
+        FrameParser::new().push(bytes, |f| {
+            if f.decode::<HilActuatorControls>()
+                .is_some_and(|a| a.time_usec == t_us)
+            {
+                n += 1;
+            }
+        });
+        n
+    }
+
+    #[entry]
+    fn main() -> ! {
+        let cp = cortex_m::Peripherals::take().expect("taken once");
+        clock::start(cp.SYST);
+        let fw = cortex_m::singleton!(: Firmware = Firmware::new()).expect("taken once");
+        let sim = cortex_m::singleton!(: Scenario = Scenario::new()).expect("taken once");
+        let counts = cortex_m::singleton!(: [u32; TICKS] = [0; TICKS]).expect("taken once");
+        let decode = cortex_m::singleton!(: [u32; TICKS] = [0; TICKS]).expect("taken once");
+        let encode = cortex_m::singleton!(: [u32; TICKS] = [0; TICKS]).expect("taken once");
+        let scratch = cortex_m::singleton!(: Outbox = Outbox::default()).expect("taken once");
+
+        hprintln!("cbfly-stack paint_bytes={}", paint::PAINT_BYTES);
+        hprintln!(
+            "cbfly-stack calibration_instructions={}",
+            clock::CALIBRATION_INSTRUCTIONS
+        );
+        hprintln!("cbfly-stack calibration_counts={}", clock::calibrate());
+
+        let mut setup_stack = None;
+        let mut setup_counts = 0u32;
+        for step in 0..SETUP_STEPS {
+            let (d, now_us) = sim.setup(step);
+            let m = measure(fw, d, now_us);
+            setup_stack = deepest(setup_stack, m.stack_bytes);
+            setup_counts = setup_counts.max(m.counts);
+            fw.clear_sent();
+        }
+        print_stack("setup_stack_bytes", setup_stack);
+        hprintln!("cbfly-stack setup_counts_max={}", setup_counts);
+        hprintln!(
+            "cbfly-stack armed={}",
+            u8::from(fw.autopilot().commander().armed)
+        );
+
+        let mut flying_stack = None;
+        let (mut actuators, mut filter_active, mut ticks) = (0u32, 0u32, 0u32);
+        for k in 0..TICKS {
+            let (d, t_us) = sim.tick(k as u32);
+            let m = measure(fw, d, t_us);
+            ticks += m.cycle.ticks;
+            filter_active += u32::from(m.cycle.diag.is_some_and(|d| d.filter_active));
+            actuators += actuators_at(fw.sent(), t_us);
+            fw.clear_sent();
+            counts[k] = m.counts;
+            decode[k] = clock::counted(|| frame_count(d)).1;
+            let diag = m.cycle.diag.unwrap_or_default();
+            encode[k] = clock::counted(|| encode_replies(scratch, &diag, &[0.5; 16], t_us)).1;
+            scratch.clear();
+            if k == 0 {
+                print_stack("engage_stack_bytes", Some(m.stack_bytes));
+                hprintln!("cbfly-stack engage_counts={}", m.counts);
+            } else {
+                flying_stack = deepest(flying_stack, m.stack_bytes);
+            }
+        }
+        print_stack("flying_stack_bytes", flying_stack);
+        hprintln!("cbfly-stack ticks={}", ticks);
+        hprintln!("cbfly-stack actuator_frames={}", actuators);
+        hprintln!("cbfly-stack filter_active_ticks={}", filter_active);
+        let flying = &mut counts[1..];
+        flying.sort_unstable();
+        let q = |p: usize| flying[(flying.len() - 1) * p / 100];
+        hprintln!("cbfly-stack flying_counts_min={}", q(0));
+        hprintln!("cbfly-stack flying_counts_median={}", q(50));
+        hprintln!("cbfly-stack flying_counts_p99={}", q(99));
+        hprintln!("cbfly-stack flying_counts_max={}", q(100));
+        hprintln!(
+            "cbfly-stack flying_decode_counts_median={}",
+            median(&mut decode[1..])
+        );
+        hprintln!(
+            "cbfly-stack flying_encode_counts_median={}",
+            median(&mut encode[1..])
+        );
+        hprintln!("cbfly-stack done=1");
+        debug::exit(debug::EXIT_SUCCESS);
+        loop {
+            cortex_m::asm::wfi();
+        }
+    }
+}
+
+#[cfg(not(target_os = "none"))]
+fn main() {}
