@@ -152,7 +152,9 @@ pub const PARSER_BUFFER_LEN: usize = 2 * MAX_FRAME_LEN;
 #[derive(Debug, Clone)]
 pub struct FrameParser {
     buf: [u8; PARSER_BUFFER_LEN],
-    len: usize,
+    /// The pending bytes are `buf[start..end]`.
+    start: usize,
+    end: usize,
     stats: LinkStats,
 }
 
@@ -179,7 +181,8 @@ impl FrameParser {
     pub const fn new() -> Self {
         Self {
             buf: [0; PARSER_BUFFER_LEN],
-            len: 0,
+            start: 0,
+            end: 0,
             stats: LinkStats {
                 frames: 0,
                 garbage_bytes: 0,
@@ -198,18 +201,60 @@ impl FrameParser {
 
     /// Bytes waiting for the rest of their frame.
     pub fn pending(&self) -> usize {
-        self.len
+        self.end - self.start
     }
 
     /// Feeds `bytes` and calls `on_frame` for every complete frame, in order.
+    ///
+    /// Frames are parsed straight from `bytes` while nothing is pending (a datagram, or a
+    /// stream between frames): no copy. Only the start of a frame that `bytes` cuts off is
+    /// kept in the parser's buffer, to be completed by the next push; consuming from the
+    /// buffer moves an offset, so a push costs time linear in its length.
     pub fn push(&mut self, mut bytes: &[u8], mut on_frame: impl FnMut(&Frame)) {
         while !bytes.is_empty() {
-            let room = PARSER_BUFFER_LEN - self.len;
-            let n = room.min(bytes.len());
-            self.buf[self.len..self.len + n].copy_from_slice(&bytes[..n]);
-            self.len += n;
+            if self.pending() == 0 {
+                self.start = 0;
+                self.end = 0;
+                bytes = self.parse_direct(bytes, &mut on_frame);
+                continue;
+            }
+            if self.start > 0 {
+                self.buf.copy_within(self.start..self.end, 0);
+                self.end -= self.start;
+                self.start = 0;
+            }
+            let n = (PARSER_BUFFER_LEN - self.end).min(bytes.len());
+            self.buf[self.end..self.end + n].copy_from_slice(&bytes[..n]);
+            self.end += n;
             bytes = &bytes[n..];
             self.drain(&mut on_frame);
+        }
+    }
+
+    /// Parses frames from `bytes` itself until they end, or until a frame is cut off, whose
+    /// start is then buffered. Returns what is left to push (empty unless the buffer filled).
+    fn parse_direct<'a>(
+        &mut self,
+        mut bytes: &'a [u8],
+        on_frame: &mut impl FnMut(&Frame),
+    ) -> &'a [u8] {
+        loop {
+            match scan(bytes, &mut self.stats) {
+                Scan::Frame(frame, used) => {
+                    self.stats.frames = self.stats.frames.saturating_add(1);
+                    bytes = &bytes[used..];
+                    on_frame(&frame);
+                }
+                Scan::Skip(n) => bytes = &bytes[n.min(bytes.len())..],
+                Scan::Empty => return bytes,
+                Scan::NeedMore => {
+                    let n = PARSER_BUFFER_LEN.min(bytes.len());
+                    self.buf[..n].copy_from_slice(&bytes[..n]);
+                    self.start = 0;
+                    self.end = n;
+                    return &bytes[n..];
+                }
+            }
         }
     }
 
@@ -217,7 +262,7 @@ impl FrameParser {
     /// left over is dropped (counted as truncated) and the bytes after its start byte are
     /// scanned again.
     pub fn end_of_datagram(&mut self, mut on_frame: impl FnMut(&Frame)) {
-        while self.len > 0 {
+        while self.pending() > 0 {
             self.stats.truncated = self.stats.truncated.saturating_add(1);
             self.consume(1);
             self.drain(&mut on_frame);
@@ -232,7 +277,7 @@ impl FrameParser {
 
     fn drain(&mut self, on_frame: &mut impl FnMut(&Frame)) {
         loop {
-            match self.scan() {
+            match scan(&self.buf[self.start..self.end], &mut self.stats) {
                 Scan::Frame(frame, used) => {
                     self.stats.frames = self.stats.frames.saturating_add(1);
                     self.consume(used);
@@ -245,79 +290,78 @@ impl FrameParser {
     }
 
     fn consume(&mut self, n: usize) {
-        let n = n.min(self.len);
-        self.buf.copy_within(n..self.len, 0);
-        self.len -= n;
+        self.start += n.min(self.pending());
     }
+}
 
-    fn scan(&mut self) -> Scan {
-        if self.len == 0 {
-            return Scan::Empty;
-        }
-        let b = &self.buf[..self.len];
-        if b[0] != STX_V2 && b[0] != STX_V1 {
-            let skip = b
-                .iter()
-                .position(|&x| x == STX_V2 || x == STX_V1)
-                .unwrap_or(b.len());
-            self.stats.garbage_bytes = self.stats.garbage_bytes.saturating_add(skip as u32);
-            return Scan::Skip(skip);
-        }
-        let v2 = b[0] == STX_V2;
-        let header_len = if v2 { HEADER_LEN_V2 } else { HEADER_LEN_V1 };
-        if b.len() < header_len {
-            return Scan::NeedMore;
-        }
-        let payload_len = b[1] as usize;
-        let (incompat, seq, sys, comp, msgid) = if v2 {
-            (
-                b[2],
-                b[4],
-                b[5],
-                b[6],
-                u32::from_le_bytes([b[7], b[8], b[9], 0]),
-            )
-        } else {
-            (0, b[2], b[3], b[4], b[5] as u32)
-        };
-        if incompat & !INCOMPAT_SIGNED != 0 {
-            self.stats.bad_headers = self.stats.bad_headers.saturating_add(1);
-            return Scan::Skip(1);
-        }
-        let signed = incompat & INCOMPAT_SIGNED != 0;
-        let total = header_len + payload_len + 2 + if signed { SIGNATURE_LEN } else { 0 };
-        if b.len() < total {
-            return Scan::NeedMore;
-        }
-        let Some(extra) = crc_extra(msgid) else {
-            // Its checksum cannot be checked, so its length cannot be trusted either: resume
-            // one byte on rather than skip what may be good frames behind a false start.
-            self.stats.unknown_messages = self.stats.unknown_messages.saturating_add(1);
-            return Scan::Skip(1);
-        };
-        let crc_at = header_len + payload_len;
-        let want = Crc16::new().add_all(&b[1..crc_at]).add(extra).value();
-        let got = u16::from_le_bytes([b[crc_at], b[crc_at + 1]]);
-        if want != got {
-            self.stats.crc_errors = self.stats.crc_errors.saturating_add(1);
-            return Scan::Skip(1);
-        }
-        let mut payload = [0u8; MAX_PAYLOAD_LEN];
-        payload[..payload_len].copy_from_slice(&b[header_len..crc_at]);
-        Scan::Frame(
-            Frame {
-                version: if v2 { 2 } else { 1 },
-                header: Header {
-                    system_id: sys,
-                    component_id: comp,
-                    sequence: seq,
-                },
-                message_id: msgid,
-                signed,
-                len: payload_len as u8,
-                payload,
-            },
-            total,
-        )
+/// One step over `b`: a whole frame at its start, bytes to skip (counted in `stats`), or a
+/// frame that needs more bytes.
+fn scan(b: &[u8], stats: &mut LinkStats) -> Scan {
+    if b.is_empty() {
+        return Scan::Empty;
     }
+    if b[0] != STX_V2 && b[0] != STX_V1 {
+        let skip = b
+            .iter()
+            .position(|&x| x == STX_V2 || x == STX_V1)
+            .unwrap_or(b.len());
+        stats.garbage_bytes = stats.garbage_bytes.saturating_add(skip as u32);
+        return Scan::Skip(skip);
+    }
+    let v2 = b[0] == STX_V2;
+    let header_len = if v2 { HEADER_LEN_V2 } else { HEADER_LEN_V1 };
+    if b.len() < header_len {
+        return Scan::NeedMore;
+    }
+    let payload_len = b[1] as usize;
+    let (incompat, seq, sys, comp, msgid) = if v2 {
+        (
+            b[2],
+            b[4],
+            b[5],
+            b[6],
+            u32::from_le_bytes([b[7], b[8], b[9], 0]),
+        )
+    } else {
+        (0, b[2], b[3], b[4], b[5] as u32)
+    };
+    if incompat & !INCOMPAT_SIGNED != 0 {
+        stats.bad_headers = stats.bad_headers.saturating_add(1);
+        return Scan::Skip(1);
+    }
+    let signed = incompat & INCOMPAT_SIGNED != 0;
+    let total = header_len + payload_len + 2 + if signed { SIGNATURE_LEN } else { 0 };
+    if b.len() < total {
+        return Scan::NeedMore;
+    }
+    let Some(extra) = crc_extra(msgid) else {
+        // Its checksum cannot be checked, so its length cannot be trusted either: resume
+        // one byte on rather than skip what may be good frames behind a false start.
+        stats.unknown_messages = stats.unknown_messages.saturating_add(1);
+        return Scan::Skip(1);
+    };
+    let crc_at = header_len + payload_len;
+    let want = Crc16::new().add_all(&b[1..crc_at]).add(extra).value();
+    let got = u16::from_le_bytes([b[crc_at], b[crc_at + 1]]);
+    if want != got {
+        stats.crc_errors = stats.crc_errors.saturating_add(1);
+        return Scan::Skip(1);
+    }
+    let mut payload = [0u8; MAX_PAYLOAD_LEN];
+    payload[..payload_len].copy_from_slice(&b[header_len..crc_at]);
+    Scan::Frame(
+        Frame {
+            version: if v2 { 2 } else { 1 },
+            header: Header {
+                system_id: sys,
+                component_id: comp,
+                sequence: seq,
+            },
+            message_id: msgid,
+            signed,
+            len: payload_len as u8,
+            payload,
+        },
+        total,
+    )
 }

@@ -206,3 +206,66 @@ fn known_ids_have_their_crc_extra() {
     assert_eq!(messages::crc_extra(HilSensor::ID), Some(108));
     assert_eq!(messages::crc_extra(0x123456), None);
 }
+
+/// A stream of good frames salted with garbage, corrupt and cut-off frames, from `seed`.
+fn salted_stream(seed: u64, frames: u64) -> Vec<u8> {
+    let mut rng = seed | 1;
+    let mut next = || {
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        rng
+    };
+    let mut stream = Vec::new();
+    for k in 0..frames {
+        let mut f = frame_of(&sensor(k), k as u8);
+        match next() % 6 {
+            0 => stream.extend((0..next() % 12).map(|_| (next() & 0xFF) as u8)),
+            1 => {
+                let last = f.len() - 1;
+                f[last] ^= 0x5A;
+            }
+            2 => f.truncate(1 + (next() as usize % (f.len() - 1))),
+            _ => {}
+        }
+        stream.extend_from_slice(&f);
+    }
+    stream
+}
+
+proptest! {
+    /// The parser hands out the same frames, and counts the same drops, however the stream
+    /// is cut into pushes: whole, or in chunks of arbitrary sizes (including chunks that end
+    /// inside a header, a payload or a checksum).
+    #[test]
+    fn chunking_does_not_change_what_the_parser_finds(
+        seed in any::<u64>(),
+        cuts in proptest::collection::vec(1usize..300, 1..64),
+    ) {
+        let stream = salted_stream(seed, 60);
+        let run = |pieces: &mut dyn Iterator<Item = &[u8]>| {
+            let mut p = FrameParser::new();
+            let mut got = Vec::new();
+            for piece in pieces {
+                p.push(piece, |f| got.push((f.message_id, f.header.sequence, f.payload().to_vec())));
+            }
+            (got, p.stats(), p.pending())
+        };
+        let whole = run(&mut std::iter::once(&stream[..]));
+        let mut rest = &stream[..];
+        let mut pieces = Vec::new();
+        for &c in cuts.iter().cycle() {
+            if rest.is_empty() {
+                break;
+            }
+            let n = c.min(rest.len());
+            pieces.push(&rest[..n]);
+            rest = &rest[n..];
+        }
+        let chunked = run(&mut pieces.into_iter());
+        prop_assert_eq!(&whole.0, &chunked.0);
+        prop_assert_eq!(whole.1, chunked.1);
+        prop_assert_eq!(whole.2, chunked.2);
+        prop_assert!(!whole.0.is_empty());
+    }
+}
