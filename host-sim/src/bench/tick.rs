@@ -8,8 +8,10 @@
 //! frame the simulator sent. Those frames are replayed into a fresh [`Autopilot`] exactly as
 //! the executive feeds it (parser → `handle` on the simulator link → `tick` on each
 //! HIL_SENSOR), one *cycle* per HIL_SENSOR. The firmware is deterministic, so the replay
-//! flies the same flight: the filter engages where it did. Only cycles in which the
-//! controller ran (armed, in the air) are kept. Each replay pass is timed two ways:
+//! flies the same flight: the filter engages where it did. Only steady cycles are kept: the
+//! controller ran in this cycle and in the one before, which leaves out the set-up (parameters,
+//! fences, arming: one cycle, since the simulator sends them all before its first HIL_SENSOR)
+//! and the cycle that engages the controller (its certification costs milliseconds once). Each replay pass is timed two ways:
 //!
 //! - *total*: two clock reads around the cycle, nothing in between ([`NoProbe`]: the code the
 //!   firmware runs);
@@ -240,6 +242,8 @@ struct Samples {
     stage_ns: [Vec<f64>; 8],
     control_ns: Vec<f64>,
     kept: usize,
+    /// Bytes of simulator frames in each kept cycle.
+    bytes_in: Vec<f64>,
 }
 
 fn measure(cycles: &[Cycle], passes: usize, clock_ns: f64) -> Samples {
@@ -248,12 +252,14 @@ fn measure(cycles: &[Cycle], passes: usize, clock_ns: f64) -> Samples {
         // By stage.
         let mut r = Replay::new();
         let mut probe = TimingProbe::default();
+        let mut was_flying = false;
         for c in cycles {
             probe.start();
             let flying = r.cycle(c, &mut probe);
             let stages = probe.finish(clock_ns);
             r.after(c);
-            if flying {
+            let steady = flying && std::mem::replace(&mut was_flying, flying);
+            if steady {
                 for (k, v) in stages.iter().enumerate() {
                     s.stage_ns[k].push(v.unwrap_or(0.0));
                 }
@@ -264,17 +270,19 @@ fn measure(cycles: &[Cycle], passes: usize, clock_ns: f64) -> Samples {
                 s.control_ns.push(control);
                 if pass == 0 {
                     s.kept += 1;
+                    s.bytes_in.push(c.bytes.len() as f64);
                 }
             }
         }
         // In total, unprobed.
         let mut r = Replay::new();
+        let mut was_flying = false;
         for c in cycles {
             let t0 = Instant::now();
             let flying = r.cycle(c, &mut NoProbe);
             let dt = (t0.elapsed().as_nanos() as f64 - clock_ns).max(0.0);
             r.after(c);
-            if flying {
+            if flying && std::mem::replace(&mut was_flying, flying) {
                 s.total_ns.push(dt);
             }
         }
@@ -373,28 +381,30 @@ fn record(exe: &Path, scenario: &Path, dir: &Path) -> Result<PathBuf, String> {
 }
 
 /// The child process under callgrind: replays `tlog` and runs each kept cycle through
-/// [`counted_cycle`], the only function callgrind collects in. Prints the number of kept
+/// [`kept_cycle`], the only function callgrind collects in. Prints the number of kept
 /// cycles.
 pub fn callgrind_child(tlog: &Path) -> Result<usize, String> {
     let cycles = cycles_from_tlog(tlog)?;
     // Which cycles the controller runs in (a first, uncounted pass).
     let mut r = Replay::new();
+    let mut was_flying = false;
     let flying: Vec<bool> = cycles
         .iter()
         .map(|c| {
             let f = r.cycle(c, &mut NoProbe);
             r.after(c);
-            f
+            f && std::mem::replace(&mut was_flying, f)
         })
         .collect();
     let mut r = Replay::new();
     let mut kept = 0;
     for (c, &f) in cycles.iter().zip(&flying) {
         if f {
-            counted_cycle(&mut r, c);
+            kept_cycle(&mut r, c);
             kept += 1;
         } else {
-            uncounted_cycle(&mut r, c);
+            // Inline here, outside the collected function.
+            r.cycle(c, &mut NoProbe);
         }
         r.after(c);
     }
@@ -403,13 +413,7 @@ pub fn callgrind_child(tlog: &Path) -> Result<usize, String> {
 
 /// One kept cycle (callgrind collects here only).
 #[inline(never)]
-fn counted_cycle(r: &mut Replay, c: &Cycle) {
-    std::hint::black_box(r.cycle(c, &mut NoProbe));
-}
-
-/// Any other cycle (not collected).
-#[inline(never)]
-fn uncounted_cycle(r: &mut Replay, c: &Cycle) {
+fn kept_cycle(r: &mut Replay, c: &Cycle) {
     std::hint::black_box(r.cycle(c, &mut NoProbe));
 }
 
@@ -426,7 +430,11 @@ pub fn callgrind_total(text: &str) -> Option<u64> {
 
 /// Instructions per kept cycle of `tlog` under callgrind; `Err` with the reason when valgrind
 /// is missing or fails.
-fn instructions_per_tick(exe: &Path, tlog: &Path, work: &Path) -> Result<f64, String> {
+fn instructions_per_tick(
+    exe: &Path,
+    tlog: &Path,
+    work: &Path,
+) -> Result<(f64, Vec<(String, f64)>), String> {
     let out_file = work.join(format!(
         "callgrind.{}.out",
         tlog.parent()
@@ -437,7 +445,7 @@ fn instructions_per_tick(exe: &Path, tlog: &Path, work: &Path) -> Result<f64, St
     let out = Command::new("valgrind")
         .arg("--tool=callgrind")
         .arg(format!("--callgrind-out-file={}", out_file.display()))
-        .arg("--toggle-collect=*counted_cycle*")
+        .arg("--toggle-collect=*kept_cycle*")
         .arg(exe)
         .args(["bench", "--replay-tlog"])
         .arg(tlog)
@@ -462,7 +470,40 @@ fn instructions_per_tick(exe: &Path, tlog: &Path, work: &Path) -> Result<f64, St
     if kept == 0.0 {
         return Err("no kept cycles".into());
     }
-    Ok(total as f64 / kept)
+    // The functions' own (exclusive) counts, from callgrind_annotate when it is there.
+    let top = Command::new("callgrind_annotate")
+        .arg(&out_file)
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| top_functions(&String::from_utf8_lossy(&o.stdout), 12))
+        .unwrap_or_default()
+        .into_iter()
+        .map(|(f, n)| (f, n as f64 / kept))
+        .collect();
+    Ok((total as f64 / kept, top))
+}
+
+/// The first `n` functions of `callgrind_annotate`'s table (exclusive counts, largest
+/// first): (function without its file and binary, instructions).
+pub fn top_functions(annotate: &str, n: usize) -> Vec<(String, u64)> {
+    annotate
+        .lines()
+        .filter_map(|l| {
+            let l = l.trim();
+            let (count, rest) = l.split_once(' ')?;
+            let count: u64 = count.replace(',', "").parse().ok()?;
+            let rest = rest.trim_start();
+            let rest = rest.strip_prefix('(')?.split_once(')')?.1.trim();
+            if rest.starts_with("PROGRAM TOTALS") {
+                return None;
+            }
+            let func = rest.split_once(':').map_or(rest, |(_, f)| f);
+            let func = func.split(" [").next().unwrap_or(func).trim().to_string();
+            Some((func, count))
+        })
+        .take(n)
+        .collect()
 }
 
 struct Measured {
@@ -473,6 +514,7 @@ struct Measured {
     stages: Vec<Summary>,
     instructions: Option<f64>,
     instructions_error: Option<String>,
+    top_functions: Vec<(String, f64)>,
 }
 
 /// Runs the section.
@@ -538,14 +580,14 @@ pub fn run(ctx: &mut Ctx) -> Result<SectionReport, String> {
         ));
         let samples = measure(&cycles, passes, clock_ns);
         let counted = config.key == "dfl" && (!quick || config.obstacles == 8);
-        let (instructions, instructions_error) = if counted {
+        let (instructions, instructions_error, top_functions) = if counted {
             ctx.progress(&format!("{}: callgrind", config.label));
             match instructions_per_tick(&exe, &tlog, &dir) {
-                Ok(v) => (Some(v), None),
-                Err(e) => (None, Some(e)),
+                Ok((v, top)) => (Some(v), None, top),
+                Err(e) => (None, Some(e), Vec::new()),
             }
         } else {
-            (None, None)
+            (None, None, Vec::new())
         };
         let obstacles = config.obstacles;
         let config = Config {
@@ -564,6 +606,7 @@ pub fn run(ctx: &mut Ctx) -> Result<SectionReport, String> {
             samples,
             instructions,
             instructions_error,
+            top_functions,
         });
     }
     Ok(report(&measured, clock_ns, passes, duration_s, quick))
@@ -618,19 +661,21 @@ fn report(
          simulator's frames of a recorded flight (`--transport inproc`, the first {duration_s:.0} s \
          of each scenario) are replayed into a fresh autopilot exactly as the executive feeds it, \
          one cycle per HIL_SENSOR: decode and handle the frames, then the tick (commander, \
-         reference, law, filter, mixer, monitor, encode). Only cycles in which the controller \
-         ran (armed, in the air) count. {passes} passes per scenario, each timed in total (two \
+         reference, law, filter, mixer, monitor, encode). Only steady cycles count: the \
+         controller ran in that cycle and the one before (the set-up and the one cycle that \
+         engages and certifies the controller are left out). {passes} passes per scenario, each timed in total (two \
          clock reads around the unchanged code) and by stage (a probe reads the clock at each \
          stage mark); the clock's own cost, {clock_ns:.0} ns per read here, is subtracted from \
          every interval. Stage medians do not add up to the total's median exactly (medians \
          of parts, and the probe's own disturbance); the total is the figure to quote.\n\n"
     ));
-    md.push_str("| scenario | obstacles | ticks timed | total median | p99 | max | control step median | instructions per tick (callgrind) |\n|---|--:|--:|--:|--:|--:|--:|--:|\n");
+    md.push_str("| scenario | obstacles | frame bytes in per cycle | ticks timed | total median | p99 | max | control step median | instructions per tick (callgrind) |\n|---|--:|--:|--:|--:|--:|--:|--:|--:|\n");
     for x in m {
         md.push_str(&format!(
-            "| {} | {} | {} | {} ns | {} ns | {} ns | {} ns | {} |\n",
+            "| {} | {} | {} | {} | {} ns | {} ns | {} ns | {} ns | {} |\n",
             x.config.label,
             x.config.obstacles,
+            fmt(summarize(&x.samples.bytes_in).mean, 0),
             fmt(Some(x.samples.total_ns.len() as f64), 0),
             fmt(x.total.median, 0),
             fmt(x.total.p99, 0),
@@ -708,6 +753,19 @@ fn report(
                 .join(", ")
         ));
     }
+    if let Some(x) = d8.filter(|x| !x.top_functions.is_empty()) {
+        md.push_str(
+            "\nInstructions per tick by function with 8 obstacles (callgrind, each function's own \
+             count, inlined callees included; the largest first):\n\n| function | instructions per tick |\n|---|--:|\n",
+        );
+        for (f, n) in &x.top_functions {
+            md.push_str(&format!(
+                "| `{}` | {} |\n",
+                f.replace('|', "\\|"),
+                fmt(Some(*n), 0)
+            ));
+        }
+    }
     r.markdown = md;
     if let Some(x) = d8 {
         r.charts.push(Chart::Histogram {
@@ -746,6 +804,7 @@ fn report(
             "stages_ns": Stage::ALL.iter().zip(&x.stages).map(|(s, v)| (s.name().to_string(), json!(v))).collect::<serde_json::Map<_, _>>(),
             "instructions_per_tick": x.instructions,
             "instructions_error": x.instructions_error,
+            "instructions_by_function": x.top_functions,
         })).collect::<Vec<_>>(),
     });
     r.commands = vec!["cargo run --release -p cbfly-sim -- bench --only tick".into()];
@@ -771,6 +830,21 @@ mod tests {
         assert_eq!(callgrind_total(text), Some(123456));
         assert_eq!(callgrind_total("summary: 42\n"), Some(42));
         assert_eq!(callgrind_total("nothing"), None);
+    }
+
+    #[test]
+    fn callgrind_annotate_functions_are_read() {
+        let text = "--------\n127,513,572 (100.0%)  PROGRAM TOTALS\n--------\nIr  file:function\n\
+                    32,557,200 (25.53%)  ???:cbfly_link::frame::scan [/x/cbfly-sim]\n\
+                    10,732,195 ( 8.42%)  ./string/memmove.S:__memcpy_avx [/lib/libc.so.6]\n";
+        let top = top_functions(text, 5);
+        assert_eq!(
+            top,
+            vec![
+                ("cbfly_link::frame::scan".to_string(), 32_557_200),
+                ("__memcpy_avx".to_string(), 10_732_195)
+            ]
+        );
     }
 
     #[test]
