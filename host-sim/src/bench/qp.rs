@@ -11,7 +11,7 @@
 //! - **clarabel, set up once**: selection, then the QP's data updated in place and solved
 //!   ([`solvers::ClarabelOnce`]) — the QP side's best case, as the issue asks;
 //! - **clarabel, set up per solve**: selection, `DefaultSolver::new` and `solve()` (what a
-//!   controller that builds its QP every tick does, and what the criterion bench measured);
+//!   controller that builds its QP every tick does);
 //! - **OSQP, set up once, warm-started** (feature `osqp`): selection, `update_lin_cost`,
 //!   `update_A`, `update_bounds`, `solve()` ([`solvers::OsqpOnce`]).
 //!
