@@ -3,22 +3,32 @@
 //!
 //! ```text
 //! cbfly-fw [--sim udp:HOST:PORT | iceoryx2:NAME | serial:PATH[:BAUD]]
-//!          [--realtime] [--rt] [--cpu N] [--param NAME=VALUE]... [--instance N]
+//!          [--realtime [--timer-slack-ns N] [--latency-out FILE]]
+//!          [--rt [--rt-priority P] [--cpu N]] [--param NAME=VALUE]... [--instance N]
 //!          [--no-clients] [--quiet]
 //! ```
 //! Default: `--sim udp:127.0.0.1:4560`, lockstep (one tick per HIL_SENSOR), and PX4 SITL's
 //! client links: the offboard API binds UDP 14580 + N and sends to 14540 + N, the ground
-//! station binds 18570 + N and sends to 14550 (N = `--instance`, default 0). The firmware
-//! runs until it is killed; a transport error ends it with exit code 1, bad usage with 2.
+//! station binds 18570 + N and sends to 14550 (N = `--instance`, default 0). In real time the
+//! loop's thread runs with a timer slack of `--timer-slack-ns` (default 1 ns; Linux's default
+//! for a normal thread is 50 µs, see [`crate::executive::realtime::clock`]).
+//!
+//! The firmware runs until SIGTERM or SIGINT, which end it with exit code 0 (after writing
+//! `--latency-out`: the real-time loop's wake-up and compute histograms, its deadline misses
+//! by cause, the timer slack and what `--rt` was granted, as JSON); a transport error ends it
+//! with exit code 1, bad usage with 2.
 
 use std::net::SocketAddr;
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
 
 use cbfly_link::transport::{open, ClientSocket, Role, TransportSpec};
 use clap::Parser;
 
 use crate::autopilot::Autopilot;
+use crate::executive::realtime::{clock, RealtimeLog, RealtimeSetup};
 use crate::executive::{request_realtime, ClientLink, Executive, Timing};
 use crate::params::{Params, DEFS};
 use crate::streams::LinkKind;
@@ -37,9 +47,23 @@ pub struct Args {
     /// One tick per HIL_SENSOR, on simulator time (the default).
     #[arg(long)]
     pub lockstep: bool,
+    /// The real-time loop's timer slack [ns]: how late the kernel may wake it (0: the slack the
+    /// process was started with, Linux's 50 µs by default; ignored under SCHED_FIFO, which has
+    /// none).
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    pub timer_slack_ns: u64,
+    /// Write the real-time loop's timing at exit to FILE (JSON: wake-up latency and compute
+    /// histograms in 1 µs bins, p50/p99/max, deadline misses by cause, timer slack, what --rt
+    /// was granted).
+    #[arg(long, value_name = "FILE", requires = "realtime")]
+    pub latency_out: Option<PathBuf>,
     /// Ask for SCHED_FIFO, mlockall and (with --cpu) pinning.
     #[arg(long)]
     pub rt: bool,
+    /// The SCHED_FIFO priority asked for with --rt.
+    #[arg(long, value_name = "P", default_value_t = 50,
+          value_parser = clap::value_parser!(i32).range(1..=99))]
+    pub rt_priority: i32,
     /// The CPU to pin to with --rt.
     #[arg(long, value_name = "N")]
     pub cpu: Option<usize>,
@@ -127,11 +151,29 @@ pub fn run(args: &Args) -> ExitCode {
         Ok(s) => s,
         Err(e) => return usage(&format!("--sim {}: {e}", args.sim)),
     };
+    let mut setup = RealtimeSetup::default();
+    if timing == Timing::RealTime {
+        // Before --rt: a SCHED_FIFO thread's slack can no longer be set (it has none).
+        match clock::set_timer_slack_ns(args.timer_slack_ns) {
+            Ok(()) => setup.timer_slack_requested_ns = Some(args.timer_slack_ns),
+            Err(e) => eprintln!(
+                "cbfly-fw: cannot set the timer slack to {} ns ({e}); running with {:?} ns",
+                args.timer_slack_ns,
+                clock::timer_slack_ns()
+            ),
+        }
+    }
     if args.rt {
-        let r = request_realtime(50, args.cpu);
+        let r = request_realtime(args.rt_priority, args.cpu);
         for m in &r.messages {
             eprintln!("cbfly-fw: --rt: {m}");
         }
+        setup.rt_requested = true;
+        setup.sched_fifo = r.fifo;
+        setup.priority = r.fifo.then_some(args.rt_priority);
+        setup.mlockall = r.mlock;
+        setup.pinned_cpu = r.pinned;
+        setup.rt_messages = r.messages;
     }
     let mut clients = Vec::new();
     if !args.no_clients {
@@ -171,16 +213,58 @@ pub fn run(args: &Args) -> ExitCode {
     for c in clients {
         exec.add_client_link(c);
     }
-    let stop = AtomicBool::new(false);
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        if let Err(e) = signal_hook::flag::register(signal, Arc::clone(&stop)) {
+            eprintln!("cbfly-fw: cannot handle signal {signal} ({e}); it will kill the firmware");
+        }
+    }
+    let mut log = RealtimeLog::new(crate::executive::realtime::log::DEFAULT_RANGE_US);
     let result = match timing {
         Timing::Lockstep => exec.run_lockstep(link.as_mut(), &stop),
-        Timing::RealTime => exec.run_realtime(link.as_mut(), &stop),
+        Timing::RealTime => exec.run_realtime_logged(link.as_mut(), &stop, &mut log),
     };
-    match result {
+    let mut code = match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("cbfly-fw: simulator link failed: {e}");
             ExitCode::from(1)
         }
+    };
+    if timing == Timing::RealTime {
+        if !args.quiet {
+            eprintln!("cbfly-fw: {}", summary_line(&log));
+        }
+        if let Some(path) = &args.latency_out {
+            if let Err(e) = std::fs::write(path, log.to_json(&setup)) {
+                eprintln!("cbfly-fw: cannot write {}: {e}", path.display());
+                code = ExitCode::from(1);
+            }
+        }
     }
+    code
+}
+
+/// One line on the real-time run: ticks, wake-up latency, compute, misses by cause.
+fn summary_line(log: &RealtimeLog) -> String {
+    let us = |v: Option<u64>| v.map_or_else(|| "-".to_string(), |v| v.to_string());
+    let m = &log.misses;
+    format!(
+        "{} ticks every {} µs (timer slack {} ns): wake-up p50 {} µs, p99 {} µs, max {} µs; \
+         compute p99 {} µs, max {} µs; {} deadline misses ({} by compute, {} preempted, {} by a \
+         late wake-up)",
+        log.ticks(),
+        log.period_ns() as f64 / 1e3,
+        log.timer_slack_ns()
+            .map_or_else(|| "?".to_string(), |v| v.to_string()),
+        us(log.wakeup.quantile_us(0.5)),
+        us(log.wakeup.quantile_us(0.99)),
+        us(log.wakeup.max_us()),
+        us(log.compute.quantile_us(0.99)),
+        us(log.compute.max_us()),
+        m.total(),
+        m.compute,
+        m.preempted,
+        m.wakeup
+    )
 }
