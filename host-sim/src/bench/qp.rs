@@ -75,6 +75,8 @@ const AGREE_REL: f64 = 1e-6;
 const NEAR_BOUNDARY: f64 = 0.5;
 /// Relative agreement required of clarabel near the boundary at default tolerances.
 const AGREE_REL_LOOSE: f64 = 1e-4;
+/// OSQP's ideal warm start: each scene solved this many times in a row.
+const REPEATS: usize = 64;
 
 /// Timing plan: the budget of one measurement \[s\] and its samples.
 #[derive(Debug, Clone, Copy)]
@@ -119,6 +121,8 @@ struct PoolReport {
     clarabel_ns: Summary,
     clarabel_setup_ns: Summary,
     osqp_ns: Option<Summary>,
+    /// OSQP with each scene solved [`REPEATS`] times in a row (warm start at the solution).
+    osqp_repeat_ns: Option<Summary>,
     agreement: Agreement,
 }
 
@@ -277,17 +281,19 @@ fn measure<const R: usize>(
         ));
     });
     #[cfg(feature = "osqp")]
-    let osqp_ns = {
+    let (osqp_ns, osqp_repeat_ns) = {
         ctx.progress(&format!("r = {R}, N = {n}: OSQP"));
         let mut osqp = solvers::OsqpOnce::new(&pool[0].u_star, &first)?;
-        Some(time(&mut |i| {
-            let s = scene(i);
+        let mut solve = |s: &Scene<R>| {
             let terms = nearest_terms(&gains, black_box(&s.z), black_box(&s.obstacles));
             black_box(osqp.solve(black_box(&s.u_star), &terms));
-        }))
+        };
+        let unrelated = time(&mut |i| solve(scene(i)));
+        let repeated = time(&mut |i| solve(scene(i / REPEATS)));
+        (Some(unrelated), Some(repeated))
     };
     #[cfg(not(feature = "osqp"))]
-    let osqp_ns = None;
+    let (osqp_ns, osqp_repeat_ns) = (None, None);
     Ok(PoolReport {
         r: R,
         n,
@@ -296,6 +302,7 @@ fn measure<const R: usize>(
         clarabel_ns,
         clarabel_setup_ns,
         osqp_ns,
+        osqp_repeat_ns,
         agreement,
     })
 }
@@ -303,7 +310,7 @@ fn measure<const R: usize>(
 /// Runs the section.
 pub fn run(ctx: &mut Ctx) -> Result<SectionReport, String> {
     let pools = 2 * COUNTS.len();
-    let measurements_per_pool = if cfg!(feature = "osqp") { 5 } else { 4 };
+    let measurements_per_pool = if cfg!(feature = "osqp") { 6 } else { 4 };
     let total_s = if ctx.quick() { 5.0 } else { 80.0 };
     let plan = Plan {
         budget_s: total_s / (pools * measurements_per_pool) as f64,
@@ -447,7 +454,11 @@ fn markdown(reports: &[PoolReport], plan: Plan) -> String {
            polishing off (OSQP's default; OSQP 1.0 also prints a line on stdout, whatever \
            `verbose` says, whenever polishing finds no active constraint), other settings \
            OSQP's defaults. OSQP is C, built by `osqp-sys` with \
-           cmake, with its profiling timers on (the crate's build).\n",
+           cmake, with its profiling timers on (the crate's build);\n\
+         - *OSQP, warm at the solution*: the same, but each scene solved {REPEATS} times in a \
+           row, so that all but the first solve start at their own solution — a lower bound \
+           for OSQP along a trajectory whose consecutive ticks are close, where the scenes \
+           above are unrelated random draws.\n",
         eps = solvers::OSQP_EPS
     );
     let _ = writeln!(
@@ -473,13 +484,13 @@ fn markdown(reports: &[PoolReport], plan: Plan) -> String {
         let _ = writeln!(
             m,
             "| N | filter | selection | clarabel, set up once | ratio | clarabel, set up per \
-             solve | ratio | OSQP, set up once, warm | ratio |\n\
-             |--:|--:|--:|--:|--:|--:|--:|--:|--:|"
+             solve | ratio | OSQP, set up once, warm | ratio | OSQP, warm at the solution |\n\
+             |--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|"
         );
         for p in reports.iter().filter(|p| p.r == r) {
             let _ = writeln!(
                 m,
-                "| {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
                 p.n,
                 dur(p.filter_ns.median),
                 dur(p.selection_ns.median),
@@ -489,6 +500,7 @@ fn markdown(reports: &[PoolReport], plan: Plan) -> String {
                 times(p.clarabel_setup_ratio()),
                 dur(p.osqp_ns.and_then(|s| s.median)),
                 times(p.osqp_ratio()),
+                dur(p.osqp_repeat_ns.and_then(|s| s.median)),
             );
         }
         let _ = writeln!(m);
@@ -584,14 +596,14 @@ fn where_the_time_goes(reports: &[PoolReport]) -> String {
         let oi = range(&|p| p.agreement.osqp_iterations_mean);
         let _ = writeln!(
             m,
-            "- OSQP set up once and warm-started takes {} per solve, {} ADMM iterations on \
-             average. Changing the \
-             constraint row (`update_A`) makes it refactor its KKT matrix on every solve; a \
-             warm start helps little because consecutive scenes are unrelated, as two ticks of \
-             a controller near an obstacle are not — there a warm start would save \
-             iterations, not the per-solve factorisation and bookkeeping.",
+            "- OSQP set up once and warm-started takes {} per solve on unrelated scenes, {} \
+             ADMM iterations on average. Warm-started at the solution itself (the ideal warm \
+             start) it still takes {}: changing the constraint row (`update_A`) makes it \
+             refactor its KKT matrix on every solve, and each solve runs its residual and \
+             termination checks and its profiling timers whatever the start.",
             span(o, &dur),
             span(oi, &|v| fmt(v, 1)),
+            span(range(&|p| p.osqp_repeat_ns.and_then(|s| s.median)), &dur),
         );
     }
     let f1 = range(&|p| (p.n == 1).then_some(p.filter_ns.median).flatten());

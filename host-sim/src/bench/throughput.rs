@@ -77,6 +77,8 @@ const OBSTACLE_COUNTS: [usize; 9] = [1, 2, 4, 8, 16, 32, 64, 128, 256];
 const REPLAY_TICKS: usize = 2048;
 /// The replay starts this many ticks before the filter first engages.
 const REPLAY_LEAD_TICKS: usize = 500;
+/// Passes over the obstacle counts; each takes a share of every point's samples.
+const PASSES: usize = 5;
 
 /// One example's loop timings.
 #[derive(Debug, Clone, Serialize)]
@@ -202,36 +204,44 @@ fn replay_window(inputs: &[TickInputs]) -> &[TickInputs] {
     &inputs[start..(start + REPLAY_TICKS).min(inputs.len())]
 }
 
-/// ns per control step over the replayed ticks, with `n` obstacles.
-fn time_steps<T: Real>(
-    s: &Scenario,
-    window: &[TickInputs],
-    n: usize,
-    budget_s: f64,
-    samples: usize,
-) -> Result<Summary, String> {
-    let step = DflStep::<T>::from_scenario(s)?;
-    let obstacles: Vec<Obstacle<T>> = obstacle_set(s, n)?;
-    let inputs: Vec<(RigidBodyState<T>, ReferenceSample<T>)> = window
-        .iter()
-        .map(|t| cast_inputs(&t.state, &t.reference))
-        .collect();
-    let mut compensator = step.engage(&inputs[0].0);
-    let ns = batch::time_calls_ns(budget_s, samples, |i| {
-        let k = i % inputs.len();
-        if k == 0 {
-            // Back to the window's start: the compensator as it engaged there.
-            compensator = step.engage(&inputs[0].0);
-        }
-        let (state, r) = &inputs[k];
-        black_box(step.step(
-            &mut compensator,
-            black_box(state),
-            black_box(r),
-            black_box(&obstacles),
-        ));
-    });
-    Ok(summarize(&ns))
+/// The replayed ticks through one control step with one obstacle set.
+struct Replay<T: Real> {
+    step: DflStep<T>,
+    obstacles: Vec<Obstacle<T>>,
+    inputs: Vec<(RigidBodyState<T>, ReferenceSample<T>)>,
+}
+
+impl<T: Real> Replay<T> {
+    fn new(s: &Scenario, window: &[TickInputs], n: usize) -> Result<Self, String> {
+        Ok(Self {
+            step: DflStep::<T>::from_scenario(s)?,
+            obstacles: obstacle_set(s, n)?,
+            inputs: window
+                .iter()
+                .map(|t| cast_inputs(&t.state, &t.reference))
+                .collect(),
+        })
+    }
+
+    /// ns per control step, one figure per sample.
+    fn time(&self, budget_s: f64, samples: usize) -> Vec<f64> {
+        let inputs = &self.inputs;
+        let mut compensator = self.step.engage(&inputs[0].0);
+        batch::time_calls_ns(budget_s, samples, |i| {
+            let k = i % inputs.len();
+            if k == 0 {
+                // Back to the window's start: the compensator as it engaged there.
+                compensator = self.step.engage(&inputs[0].0);
+            }
+            let (state, r) = &inputs[k];
+            black_box(self.step.step(
+                &mut compensator,
+                black_box(state),
+                black_box(r),
+                black_box(&self.obstacles),
+            ));
+        })
+    }
 }
 
 fn fit(points: &[CostPoint], f: impl Fn(&CostPoint) -> Option<f64>) -> Option<Fit> {
@@ -278,15 +288,35 @@ pub fn run(ctx: &mut Ctx) -> Result<SectionReport, String> {
         return Err("no ticks of Example 4 to replay".into());
     }
     let (budget_s, samples) = if ctx.quick() { (0.25, 25) } else { (2.5, 200) };
-    let mut points = Vec::new();
+    let mut replays = Vec::new();
     for n in OBSTACLE_COUNTS {
-        ctx.progress(&format!("DFL control step with {n} obstacles (f32, f64)"));
-        points.push(CostPoint {
-            obstacles: n,
-            f32_ns: time_steps::<f32>(&dfl, &replay, n, budget_s, samples)?,
-            f64_ns: time_steps::<f64>(&dfl, &replay, n, budget_s, samples)?,
-        });
+        replays.push((
+            Replay::<f32>::new(&dfl, &replay, n)?,
+            Replay::<f64>::new(&dfl, &replay, n)?,
+        ));
     }
+    // Every count in each pass, so that a burst of load from another process spreads over
+    // the curve instead of bending one point.
+    let mut ns = vec![(Vec::new(), Vec::new()); OBSTACLE_COUNTS.len()];
+    for pass in 0..PASSES {
+        ctx.progress(&format!(
+            "DFL control step, 1..256 obstacles, f32 and f64: pass {} of {PASSES}",
+            pass + 1
+        ));
+        for ((r32, r64), (a, b)) in replays.iter().zip(ns.iter_mut()) {
+            a.extend(r32.time(budget_s / PASSES as f64, samples / PASSES));
+            b.extend(r64.time(budget_s / PASSES as f64, samples / PASSES));
+        }
+    }
+    let points: Vec<CostPoint> = OBSTACLE_COUNTS
+        .iter()
+        .zip(&ns)
+        .map(|(&n, (a, b))| CostPoint {
+            obstacles: n,
+            f32_ns: summarize(a),
+            f64_ns: summarize(b),
+        })
+        .collect();
     Ok(report(&loops, &points, runs, budget_s, samples))
 }
 
@@ -479,8 +509,8 @@ fn markdown(
          at the window's start. The obstacles are Example 4's (the first N of its two) and then \
          spheres 25–60 m from the flight, which the filter evaluates every tick but which never \
          become active. The core takes a slice, so N reaches 256; the firmware's own obstacle \
-         table holds 32. Batch timing: {samples} samples in {budget_s} s per point, the median \
-         ns per step.\n"
+         table holds 32. Batch timing: {samples} samples in {budget_s} s per point, taken in \
+         {PASSES} passes over all the counts, the median ns per step.\n"
     );
     let _ = writeln!(
         m,
