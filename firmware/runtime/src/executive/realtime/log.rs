@@ -96,6 +96,8 @@ pub struct Misses {
     pub wakeup: u64,
     /// Deadlines passed without a tick, skipping ahead after the misses.
     pub skipped_deadlines: u64,
+    /// When the last compute miss started, since the loop started \[ns\].
+    pub compute_last_at_ns: Option<u64>,
 }
 
 impl Misses {
@@ -194,7 +196,10 @@ impl RealtimeLog {
         });
         let miss = classify(self.period_ns, &t);
         match miss {
-            Some(MissCause::Compute) => self.misses.compute += 1,
+            Some(MissCause::Compute) => {
+                self.misses.compute += 1;
+                self.misses.compute_last_at_ns = Some(at_ns);
+            }
             Some(MissCause::Preempted) => self.misses.preempted += 1,
             Some(MissCause::Wakeup) => self.misses.wakeup += 1,
             None => {}
@@ -273,12 +278,13 @@ impl RealtimeLog {
         let _ = writeln!(
             s,
             "  \"misses\": {{\"total\": {}, \"compute\": {}, \"preempted\": {}, \"wakeup\": {}, \
-             \"skipped_deadlines\": {}}},",
+             \"skipped_deadlines\": {}, \"compute_last_at_ns\": {}}},",
             m.total(),
             m.compute,
             m.preempted,
             m.wakeup,
-            m.skipped_deadlines
+            m.skipped_deadlines,
+            opt(m.compute_last_at_ns)
         );
         let slow: Vec<String> = self
             .slowest()
@@ -475,7 +481,8 @@ mod tests {
                 compute: 1,
                 preempted: 1,
                 wakeup: 1,
-                skipped_deadlines: 3
+                skipped_deadlines: 3,
+                compute_last_at_ns: Some(P),
             }
         );
         assert_eq!(log.wakeup.quantile_us(0.5), Some(0));
@@ -491,7 +498,7 @@ mod tests {
             "\"period_ns\": 1000000,",
             "\"rate_hz\": 1000,",
             "\"timer_slack_ns\": {\"requested\": 1, \"effective\": 1}",
-            "\"misses\": {\"total\": 3, \"compute\": 1, \"preempted\": 1, \"wakeup\": 1, \"skipped_deadlines\": 3}",
+            "\"misses\": {\"total\": 3, \"compute\": 1, \"preempted\": 1, \"wakeup\": 1, \"skipped_deadlines\": 3, \"compute_last_at_ns\": 1000000}",
             "\"priority\": null",
             "[\"SCHED_FIFO not granted (\\\"EPERM\\\")\"]",
             "\"slowest_ticks\": [{\"tick\": 3, \"at_ns\": 4000000, \"late_ns\": 0, \"wall_ns\": 2000000, \"cpu_ns\": 9000, \"decode_ns\": 1000, \"autopilot_ns\": 0, \"clients_ns\": 0, \"housekeeping_ns\": 1999000}, ",
