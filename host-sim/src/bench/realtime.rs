@@ -172,6 +172,8 @@ struct Measured {
     ct: Result<LatencyHistogram, String>,
     ct_slack_ns: Option<u64>,
     wall_s: f64,
+    /// When the simulator's set-up ended, since the firmware started (about) \[s\].
+    setup_end_s: Option<f64>,
 }
 
 impl Measured {
@@ -302,6 +304,8 @@ fn measure(
         ct,
         ct_slack_ns: out.cyclictest_slack_ns,
         wall_s: out.wall_s,
+        setup_end_s: setup_s(&plan.dir.join("run").join("summary.json"))
+            .map(|s| out.sim_started_s + s),
     };
     let (a, b) = (m.cbfly(), m.cyclictest());
     ctx.progress(&format!(
@@ -315,6 +319,14 @@ fn measure(
         m.fw.misses.wakeup
     ));
     Ok(m)
+}
+
+/// How long the simulator's real-time run took beyond its flight (connect, set-up), from its
+/// summary.json: wall time − simulated time \[s\].
+fn setup_s(summary: &Path) -> Option<f64> {
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(summary).ok()?).ok()?;
+    Some(v["wall_time_s"].as_f64()? - v["duration_s"].as_f64()?)
 }
 
 /// Runs the section.
@@ -344,11 +356,15 @@ pub fn run(ctx: &mut Ctx) -> Result<SectionReport, String> {
     }
     report.markdown = markdown(&measured, quick, duration_s, ct_path.is_some());
     for rate_hz in [1000, 4000] {
-        let series = chart_series(&measured, rate_hz);
+        let cap_us = chart_cap_us(&measured, rate_hz);
+        let series = chart_series(&measured, rate_hz, cap_us);
         if !series.is_empty() {
             report.charts.push(Chart::Histogram {
                 file: format!("bench-rt-{}khz.png", rate_hz / 1000),
-                title: format!("Wake-up latency at {} kHz", rate_hz / 1000),
+                title: format!(
+                    "Wake-up latency at {} kHz (later than {cap_us:.0} µs: in the last bin)",
+                    rate_hz / 1000
+                ),
                 x_label: "wake-up latency (tick start − deadline) [µs]".into(),
                 series,
                 log_count: true,
@@ -384,16 +400,17 @@ fn data(m: &Measured) -> serde_json::Value {
     })
 }
 
-/// Samples for the chart (each 1 µs bin as that many samples at its lower edge; overflows at
-/// the max), for every configuration at `rate_hz`.
-fn chart_series(measured: &[Measured], rate_hz: u32) -> Vec<(String, Vec<f64>)> {
+/// Samples for the chart at `rate_hz` (each 1 µs bin as that many samples at its lower edge,
+/// overflows at the max), every configuration at that rate, clipped at `cap_us` so the bulk
+/// of the distribution is not squashed into one bin by a few long wake-ups.
+fn chart_series(measured: &[Measured], rate_hz: u32, cap_us: f64) -> Vec<(String, Vec<f64>)> {
     let expand = |h: &LatencyHistogram| -> Vec<f64> {
         let mut v: Vec<f64> = Vec::with_capacity(h.count() as usize);
         for (k, c) in h.bins() {
-            v.extend(std::iter::repeat_n(k as f64, c as usize));
+            v.extend(std::iter::repeat_n((k as f64).min(cap_us), c as usize));
         }
         let max = h.max_us().unwrap_or(0) as f64;
-        v.extend(std::iter::repeat_n(max, h.overflow() as usize));
+        v.extend(std::iter::repeat_n(max.min(cap_us), h.overflow() as usize));
         v
     };
     let mut series = Vec::new();
@@ -405,6 +422,17 @@ fn chart_series(measured: &[Measured], rate_hz: u32) -> Vec<(String, Vec<f64>)> 
         }
     }
     series
+}
+
+/// Where the chart at `rate_hz` is clipped: twice the largest p99 there (at least 50 µs).
+fn chart_cap_us(measured: &[Measured], rate_hz: u32) -> f64 {
+    measured
+        .iter()
+        .filter(|m| m.config.rate_hz == rate_hz)
+        .flat_map(|m| [m.cbfly().p99, m.cyclictest().p99])
+        .flatten()
+        .fold(25.0, f64::max)
+        * 2.0
 }
 
 fn commands(quick: bool) -> Vec<String> {
@@ -581,9 +609,7 @@ fn markdown(measured: &[Measured], quick: bool, duration_s: f64, have_ct: bool) 
     let _ = writeln!(
         md,
         "The {SLOWEST_SHOWN} longest ticks of each configuration, where their time went \
-         (housekeeping is the heartbeat, events and the autopilot's poll, whose pre-arm check \
-         builds and certifies both flight controllers again after every configuration \
-         change):\n\n| configuration | tick at [s] | wake-up [µs] | compute [µs] | CPU [µs] | decode / autopilot / clients / housekeeping [µs] |\n|---|--:|--:|--:|--:|--:|"
+         ({STAGES}):\n\n| configuration | tick at [s] | wake-up [µs] | compute [µs] | CPU [µs] | decode / autopilot / clients / housekeeping [µs] |\n|---|--:|--:|--:|--:|--:|"
     );
     for m in measured {
         for t in m.fw.slowest_ticks.iter().take(SLOWEST_SHOWN) {
@@ -655,26 +681,7 @@ fn goals(measured: &[Measured], quick: bool) -> String {
             }
         }
         if n.compute > 0 {
-            let period_ns = m.fw.period_ns;
-            let heavy: Vec<&fwlog::SlowTick> =
-                m.fw.slowest_ticks
-                    .iter()
-                    .filter(|t| t.cpu_ns > period_ns)
-                    .collect();
-            if let Some(worst) = heavy.first() {
-                let last_s = heavy.iter().map(|t| t.at_ns).max().unwrap_or(0) as f64 / 1e9;
-                let _ = write!(
-                    line,
-                    ". Where the time goes: the ticks that used more than a period ({:.0} µs) of \
-                     CPU came within {last_s:.2} s of the firmware's start, during the \
-                     simulator's set-up; the longest used {} µs of CPU, {} µs of it in \
-                     housekeeping and {} µs in the autopilot's tick",
-                    period_ns as f64 / 1e3,
-                    us(worst.cpu_ns),
-                    us(worst.housekeeping_ns),
-                    us(worst.autopilot_ns)
-                );
-            }
+            line.push_str(&compute_misses(m));
         }
         let _ = writeln!(md, "{line}.");
     }
@@ -686,6 +693,73 @@ fn goals(measured: &[Measured], quick: bool) -> String {
     }
     md.push('\n');
     md
+}
+
+/// What the stages of the longest-ticks table do.
+const STAGES: &str = "decode is handling the simulator's frames, where a PARAM_SET that \
+    changes a flight parameter re-runs the whole-configuration check, building and certifying \
+    both flight controllers (firmware/runtime/src/param_protocol.rs); autopilot is the tick \
+    itself and its replies; housekeeping is the heartbeat, events and the autopilot's poll, \
+    whose pre-arm check builds and certifies them again after a configuration change";
+
+/// Where the compute misses' time went, from the longest ticks kept.
+fn compute_misses(m: &Measured) -> String {
+    let period_ns = m.fw.period_ns;
+    let mut out = String::from(". Where the time goes: ");
+    match (m.fw.misses.compute_last_at_ns, m.setup_end_s) {
+        (Some(last), Some(end)) if last as f64 / 1e9 <= end => {
+            let _ = write!(
+                out,
+                "every compute miss came during the simulator's set-up (parameters, fence, \
+                 arming: the first {end:.2} s of the firmware's run)"
+            );
+        }
+        (Some(last), end) => {
+            let _ = write!(
+                out,
+                "the last compute miss came {:.2} s into the firmware's run",
+                last as f64 / 1e9
+            );
+            if let Some(end) = end {
+                let _ = write!(out, ", after the simulator's set-up (the first {end:.2} s)");
+            }
+        }
+        (None, _) => out.push_str("no compute miss was timed"),
+    }
+    let heavy: Vec<&fwlog::SlowTick> =
+        m.fw.slowest_ticks
+            .iter()
+            .filter(|t| t.cpu_ns > period_ns)
+            .collect();
+    let cpu_ms = |t: &&fwlog::SlowTick| t.cpu_ns as f64 / 1e6;
+    let Some(most_ms) = heavy.first().map(cpu_ms) else {
+        return out;
+    };
+    let least_ms = heavy.iter().map(cpu_ms).fold(f64::INFINITY, f64::min);
+    let in_decode = heavy
+        .iter()
+        .filter(|t| t.decode_ns >= t.wall_ns / 2)
+        .count();
+    let in_housekeeping = heavy
+        .iter()
+        .filter(|t| t.housekeeping_ns >= t.wall_ns / 2)
+        .count();
+    let _ = write!(
+        out,
+        ". {} of the longest ticks used {least_ms:.1} to {most_ms:.1} ms of CPU each against a \
+         {:.0} µs period; {in_decode} of them spent most of it decoding (where a PARAM_SET that \
+         changes a flight parameter re-checks the whole configuration) and {in_housekeeping} in \
+         housekeeping (the pre-arm check)",
+        heavy.len(),
+        period_ns as f64 / 1e3,
+    );
+    if in_decode + in_housekeeping > 0 {
+        out.push_str(
+            ". That check runs inside the tick: moving it out of the real-time loop, or \
+             checking only what a parameter changes, would remove those misses",
+        );
+    }
+    out
 }
 
 /// Samples below `us` µs.

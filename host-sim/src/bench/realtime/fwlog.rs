@@ -90,6 +90,8 @@ pub struct Misses {
     pub wakeup: u64,
     /// Deadlines passed without a tick.
     pub skipped_deadlines: u64,
+    /// When the last compute miss started, since the loop started \[ns\].
+    pub compute_last_at_ns: Option<u64>,
 }
 
 /// A histogram as written: 1 µs bins below `range_us`, the overflow and the exact max.
@@ -163,6 +165,7 @@ mod tests {
         assert_eq!((back.period_ns, back.ticks), (250_000, 5));
         let m = back.misses;
         assert_eq!((m.compute, m.preempted, m.wakeup, m.total), (1, 1, 1, 3));
+        assert_eq!(m.compute_last_at_ns, Some(750_000));
         let slow = &back.slowest_ticks[0];
         assert_eq!(
             (slow.tick, slow.at_ns, slow.wall_ns, slow.cpu_ns),

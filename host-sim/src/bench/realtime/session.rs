@@ -52,6 +52,8 @@ pub struct Outputs {
     pub cyclictest_slack_ns: Option<u64>,
     /// The wall time from starting the firmware to stopping it \[s\].
     pub wall_s: f64,
+    /// When the simulator was started, after the firmware \[s\].
+    pub sim_started_s: f64,
 }
 
 /// A child process killed (if still running) and reaped on drop.
@@ -215,6 +217,7 @@ pub fn run(exe: &Path, plan: &Plan, progress: &dyn Fn(&str)) -> Result<Outputs, 
         None => (None, None),
     };
 
+    let sim_started_s = started.elapsed().as_secs_f64();
     let mut sim_child = Guard(Some(
         Command::new(exe)
             .args(sim_args(plan, &sim))
@@ -265,6 +268,7 @@ pub fn run(exe: &Path, plan: &Plan, progress: &dyn Fn(&str)) -> Result<Outputs, 
         histfile,
         cyclictest_slack_ns,
         wall_s,
+        sim_started_s,
     })
 }
 
