@@ -193,7 +193,7 @@ fn not_measured(mut r: SectionReport, why: &str) -> SectionReport {
     }
     r.markdown = format!(
         "**Not measured in this run**: {why}.\n\n{}",
-        method_paragraphs()
+        method_paragraphs(None)
     );
     r.data = json!({ "not_measured": why });
     r
@@ -218,7 +218,9 @@ fn commands() -> Vec<String> {
     ]
 }
 
-fn method_paragraphs() -> String {
+/// The method, with the painted region's size when a run reported it.
+fn method_paragraphs(paint_bytes: Option<u64>) -> String {
+    let paint = paint_bytes.map_or("a region".into(), |b| format!("{} KiB", b / 1024));
     format!(
         "**What is linked.** `firmware/bench-mcu` links the firmware's lockstep cycle over the \
          simulator link, as `cbfly-fw` runs it in lockstep without client links \
@@ -242,18 +244,16 @@ fn method_paragraphs() -> String {
          climbing 0.5 m/s), level, whatever the firmware commands, towards 8 obstacle spheres \
          placed on its path, reported every tick with ODOMETRY and HIL_SENSOR. So the run is \
          the same everywhere and the vehicle keeps closing on the first sphere: the filter \
-         acts on part of the run. Before each cycle the image fills {paint} KiB of stack \
+         acts on part of the run. Before each cycle the image fills {paint} of stack \
          below the stack pointer with a pattern; after it, the lowest word no longer holding \
          the pattern gives the cycle's deepest stack, from the stack pointer at the call \
          (to a word). Under `-icount shift=0` QEMU's virtual clock advances 1 ns per \
          instruction and SysTick counts on it, so SysTick intervals are instruction counts \
-         (one count is 40 instructions there; the image calibrates it on a loop of known \
-         length). In flight the image also times apart, on the same datagram and replies, \
+         (the image calibrates counts to instructions on a loop of known length). In flight the image also times apart, on the same datagram and replies, \
          the framing (the parser's scan and CRC checks, no message read) and the encoding of \
          the tick's two replies.",
         fp = image::FOOTPRINT,
         st = image::STACK,
-        paint = 48,
     )
 }
 
@@ -363,7 +363,7 @@ fn markdown(
             );
         }
     }
-    md.push_str(&method_paragraphs());
+    md.push_str(&method_paragraphs(mcu.ok().map(|m| m.paint_bytes)));
     md.push('\n');
     md
 }
