@@ -142,6 +142,8 @@ pub struct RealtimeLog {
     pub misses: Misses,
     worst: [SlowTick; WORST_KEPT],
     worst_len: usize,
+    /// The last compute misses, a ring indexed by `misses.compute`.
+    compute_misses: [SlowTick; WORST_KEPT],
 }
 
 impl RealtimeLog {
@@ -156,6 +158,7 @@ impl RealtimeLog {
             misses: Misses::default(),
             worst: [SlowTick::default(); WORST_KEPT],
             worst_len: 0,
+            compute_misses: [SlowTick::default(); WORST_KEPT],
         }
     }
 
@@ -188,15 +191,17 @@ impl RealtimeLog {
         self.wakeup.record(t.late_ns);
         self.compute.record(t.wall_ns);
         self.compute_cpu.record(t.cpu_ns);
-        self.keep_if_slow(SlowTick {
+        let slow = SlowTick {
             tick,
             at_ns,
             timing: t,
             stages,
-        });
+        };
+        self.keep_if_slow(slow);
         let miss = classify(self.period_ns, &t);
         match miss {
             Some(MissCause::Compute) => {
+                self.compute_misses[(self.misses.compute % WORST_KEPT as u64) as usize] = slow;
                 self.misses.compute += 1;
                 self.misses.compute_last_at_ns = Some(at_ns);
             }
@@ -230,6 +235,15 @@ impl RealtimeLog {
         let mut v = self.worst[..self.worst_len].to_vec();
         v.sort_by_key(|s| std::cmp::Reverse(s.timing.wall_ns));
         v
+    }
+
+    /// The last [`WORST_KEPT`] compute misses, oldest first.
+    pub fn last_compute_misses(&self) -> Vec<SlowTick> {
+        let n = self.misses.compute;
+        let kept = n.min(WORST_KEPT as u64);
+        (n - kept..n)
+            .map(|i| self.compute_misses[(i % WORST_KEPT as u64) as usize])
+            .collect()
     }
 
     /// Adds `n` deadlines skipped after a miss.
@@ -286,27 +300,13 @@ impl RealtimeLog {
             m.skipped_deadlines,
             opt(m.compute_last_at_ns)
         );
-        let slow: Vec<String> = self
-            .slowest()
-            .iter()
-            .map(|w| {
-                let (t, g) = (&w.timing, &w.stages);
-                format!(
-                    "{{\"tick\": {}, \"at_ns\": {}, \"late_ns\": {}, \"wall_ns\": {}, \"cpu_ns\": {}, \
-                     \"decode_ns\": {}, \"autopilot_ns\": {}, \"clients_ns\": {}, \"housekeeping_ns\": {}}}",
-                    w.tick,
-                    w.at_ns,
-                    t.late_ns,
-                    t.wall_ns,
-                    t.cpu_ns,
-                    g.decode_ns,
-                    g.autopilot_ns,
-                    g.clients_ns,
-                    g.housekeeping_ns
-                )
-            })
-            .collect();
-        let _ = writeln!(s, "  \"slowest_ticks\": [{}],", slow.join(", "));
+        let ticks = |v: Vec<SlowTick>| v.iter().map(slow_tick_json).collect::<Vec<_>>().join(", ");
+        let _ = writeln!(s, "  \"slowest_ticks\": [{}],", ticks(self.slowest()));
+        let _ = writeln!(
+            s,
+            "  \"last_compute_misses\": [{}],",
+            ticks(self.last_compute_misses())
+        );
         let _ = writeln!(s, "  \"wakeup_us\": {},", histogram_json(&self.wakeup));
         let _ = writeln!(s, "  \"compute_us\": {},", histogram_json(&self.compute));
         let _ = writeln!(
@@ -340,6 +340,23 @@ pub struct RealtimeSetup {
 
 fn opt<T: std::fmt::Display>(v: Option<T>) -> String {
     v.map_or_else(|| "null".to_string(), |v| v.to_string())
+}
+
+fn slow_tick_json(w: &SlowTick) -> String {
+    let (t, g) = (&w.timing, &w.stages);
+    format!(
+        "{{\"tick\": {}, \"at_ns\": {}, \"late_ns\": {}, \"wall_ns\": {}, \"cpu_ns\": {}, \
+         \"decode_ns\": {}, \"autopilot_ns\": {}, \"clients_ns\": {}, \"housekeeping_ns\": {}}}",
+        w.tick,
+        w.at_ns,
+        t.late_ns,
+        t.wall_ns,
+        t.cpu_ns,
+        g.decode_ns,
+        g.autopilot_ns,
+        g.clients_ns,
+        g.housekeeping_ns
+    )
 }
 
 fn histogram_json(h: &LatencyHistogram) -> String {
@@ -454,6 +471,21 @@ mod tests {
         let kept: Vec<u64> = slow.iter().map(|s| s.timing.wall_ns / 1_000).collect();
         assert_eq!(kept, [100, 90, 80, 70, 60, 50, 6, 5]);
         assert_eq!((slow[0].tick, slow[0].at_ns), (11, 11 * P));
+    }
+
+    #[test]
+    fn the_last_compute_misses_are_kept_oldest_first() {
+        let mut log = RealtimeLog::new(100);
+        log.begin(P, None);
+        assert!(log.last_compute_misses().is_empty());
+        for i in 0..20u64 {
+            // Every other tick is a compute miss: ticks 1, 3, ..., 19.
+            let cpu = if i % 2 == 1 { 2 * P } else { 10_000 };
+            log.record(i * P, t(0, cpu, cpu), Stages::default());
+        }
+        let ticks: Vec<u64> = log.last_compute_misses().iter().map(|m| m.tick).collect();
+        assert_eq!(ticks, [5, 7, 9, 11, 13, 15, 17, 19]);
+        assert_eq!(log.misses.compute_last_at_ns, Some(19 * P));
     }
 
     #[test]
