@@ -174,6 +174,8 @@ struct Measured {
     wall_s: f64,
     /// When the simulator's set-up ended, since the firmware started (about) \[s\].
     setup_end_s: Option<f64>,
+    /// When the simulator had exited, since the firmware started \[s\].
+    flight_end_s: f64,
 }
 
 impl Measured {
@@ -306,6 +308,7 @@ fn measure(
         wall_s: out.wall_s,
         setup_end_s: setup_s(&plan.dir.join("run").join("summary.json"))
             .map(|s| out.sim_started_s + s),
+        flight_end_s: out.sim_ended_s,
     };
     let (a, b) = (m.cbfly(), m.cyclictest());
     ctx.progress(&format!(
@@ -705,26 +708,59 @@ const STAGES: &str = "decode is handling the simulator's frames, where a PARAM_S
 /// Where the compute misses' time went, from the longest ticks kept.
 fn compute_misses(m: &Measured) -> String {
     let period_ns = m.fw.period_ns;
-    let mut out = String::from(". Where the time goes: ");
-    match (m.fw.misses.compute_last_at_ns, m.setup_end_s) {
-        (Some(last), Some(end)) if last as f64 / 1e9 <= end => {
-            let _ = write!(
-                out,
-                "every compute miss came during the simulator's set-up (parameters, fence, \
-                 arming: the first {end:.2} s of the firmware's run)"
-            );
+    let kept = &m.fw.last_compute_misses;
+    let (mut in_setup, mut in_flight, mut after) = (Vec::new(), Vec::new(), Vec::new());
+    for t in kept {
+        let at_s = t.at_ns as f64 / 1e9;
+        if m.setup_end_s.is_some_and(|end| at_s <= end) {
+            in_setup.push(t);
+        } else if at_s > m.flight_end_s {
+            after.push(t);
+        } else {
+            in_flight.push(t);
         }
-        (Some(last), end) => {
-            let _ = write!(
-                out,
-                "the last compute miss came {:.2} s into the firmware's run",
-                last as f64 / 1e9
-            );
-            if let Some(end) = end {
-                let _ = write!(out, ", after the simulator's set-up (the first {end:.2} s)");
-            }
-        }
-        (None, _) => out.push_str("no compute miss was timed"),
+    }
+    let mut parts = Vec::new();
+    if !in_setup.is_empty() {
+        parts.push(format!(
+            "{} during the simulator's set-up (parameters, fence, arming: the first {:.2} s of \
+             the firmware's run)",
+            in_setup.len(),
+            m.setup_end_s.unwrap_or(0.0)
+        ));
+    }
+    if !in_flight.is_empty() {
+        parts.push(format!("{} during the flight", in_flight.len()));
+    }
+    if !after.is_empty() {
+        parts.push(format!(
+            "{} after the simulator had stopped ({:.2} s in), while the firmware ran on alone \
+             until it was stopped",
+            after.len(),
+            m.flight_end_s
+        ));
+    }
+    let n = m.fw.misses.compute;
+    let mut out = format!(
+        ". Where the time goes: of {} compute misses, {}",
+        if kept.len() as u64 == n {
+            format!("all {n}")
+        } else {
+            format!("the last {} of {n}", kept.len())
+        },
+        parts.join(", ")
+    );
+    if let Some(t) = in_flight
+        .iter()
+        .chain(after.iter())
+        .max_by_key(|t| t.cpu_ns)
+    {
+        let _ = write!(
+            out,
+            "; the longest of those after the set-up used {} µs of CPU, mostly in {}",
+            us(t.cpu_ns),
+            main_stage(t)
+        );
     }
     let heavy: Vec<&fwlog::SlowTick> =
         m.fw.slowest_ticks
@@ -736,17 +772,11 @@ fn compute_misses(m: &Measured) -> String {
         return out;
     };
     let least_ms = heavy.iter().map(cpu_ms).fold(f64::INFINITY, f64::min);
-    let in_decode = heavy
-        .iter()
-        .filter(|t| t.decode_ns >= t.wall_ns / 2)
-        .count();
-    let in_housekeeping = heavy
-        .iter()
-        .filter(|t| t.housekeeping_ns >= t.wall_ns / 2)
-        .count();
+    let count = |stage: &str| heavy.iter().filter(|t| main_stage(t) == stage).count();
+    let (in_decode, in_housekeeping) = (count("decode"), count("housekeeping"));
     let _ = write!(
         out,
-        ". {} of the longest ticks used {least_ms:.1} to {most_ms:.1} ms of CPU each against a \
+        ". The {} longest ticks used {least_ms:.1} to {most_ms:.1} ms of CPU each against a \
          {:.0} µs period; {in_decode} of them spent most of it decoding (where a PARAM_SET that \
          changes a flight parameter re-checks the whole configuration) and {in_housekeeping} in \
          housekeeping (the pre-arm check)",
@@ -760,6 +790,19 @@ fn compute_misses(m: &Measured) -> String {
         );
     }
     out
+}
+
+/// The stage where a tick spent most of its wall time.
+fn main_stage(t: &fwlog::SlowTick) -> &'static str {
+    [
+        (t.decode_ns, "decode"),
+        (t.autopilot_ns, "autopilot"),
+        (t.clients_ns, "clients"),
+        (t.housekeeping_ns, "housekeeping"),
+    ]
+    .into_iter()
+    .max_by_key(|(ns, _)| *ns)
+    .map_or("?", |(_, name)| name)
 }
 
 /// Samples below `us` µs.
@@ -799,6 +842,28 @@ mod tests {
         assert_eq!(s.file.run.control_rate_hz, 4000.0);
         assert!((s.dt_s - 2.5e-4).abs() < 1e-12);
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_slow_tick_is_put_down_to_the_stage_that_took_most_of_it() {
+        let t = fwlog::SlowTick {
+            tick: 1,
+            at_ns: 0,
+            late_ns: 0,
+            wall_ns: 100,
+            cpu_ns: 90,
+            decode_ns: 10,
+            autopilot_ns: 20,
+            clients_ns: 0,
+            housekeeping_ns: 70,
+        };
+        assert_eq!(main_stage(&t), "housekeeping");
+        let t = fwlog::SlowTick {
+            decode_ns: 80,
+            housekeeping_ns: 5,
+            ..t
+        };
+        assert_eq!(main_stage(&t), "decode");
     }
 
     #[test]

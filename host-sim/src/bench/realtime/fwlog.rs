@@ -26,6 +26,8 @@ pub struct FwLog {
     pub compute_cpu_us: Hist,
     /// The ticks with the longest compute, longest first.
     pub slowest_ticks: Vec<SlowTick>,
+    /// The last compute misses, oldest first.
+    pub last_compute_misses: Vec<SlowTick>,
 }
 
 /// One of the longest ticks \[ns\].
@@ -172,6 +174,8 @@ mod tests {
             (4, 1_000_000, 400_000, 20_000)
         );
         assert_eq!(slow.housekeeping_ns, 200_000);
+        let last: Vec<u64> = back.last_compute_misses.iter().map(|t| t.tick).collect();
+        assert_eq!(last, [3]);
         assert_eq!(back.timer_slack_ns.effective, Some(1));
         assert!(!back.rt.requested && back.rt.priority.is_none());
         assert!(parse("{\"period_ns\": 1}").is_err());

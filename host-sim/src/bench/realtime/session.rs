@@ -54,6 +54,8 @@ pub struct Outputs {
     pub wall_s: f64,
     /// When the simulator was started, after the firmware \[s\].
     pub sim_started_s: f64,
+    /// When the simulator was seen to have exited, after the firmware started \[s\].
+    pub sim_ended_s: f64,
 }
 
 /// A child process killed (if still running) and reaped on drop.
@@ -246,6 +248,7 @@ pub fn run(exe: &Path, plan: &Plan, progress: &dyn Fn(&str)) -> Result<Outputs, 
         }
         std::thread::sleep(Duration::from_millis(50));
     };
+    let sim_ended_s = started.elapsed().as_secs_f64();
     let cyclictest_slack_ns = ct
         .as_mut()
         .and_then(|g| last_thread_slack_ns(g.child().id()));
@@ -269,6 +272,7 @@ pub fn run(exe: &Path, plan: &Plan, progress: &dyn Fn(&str)) -> Result<Outputs, 
         cyclictest_slack_ns,
         wall_s,
         sim_started_s,
+        sim_ended_s,
     })
 }
 
