@@ -657,8 +657,8 @@ fn goals(measured: &[Measured], quick: bool) -> String {
         if n.preempted + n.wakeup > 0 {
             let _ = write!(
                 line,
-                "; besides, {} ticks preempted and {} woken too late missed their next \
-                 deadline ({} deadlines skipped in all)",
+                "; besides, misses by preemption: {}, by a late wake-up: {} ({} deadlines \
+                 skipped in all)",
                 n.preempted, n.wakeup, n.skipped_deadlines
             );
         }

@@ -110,6 +110,9 @@ impl Misses {
 /// How many of the longest ticks a [`RealtimeLog`] keeps.
 pub const WORST_KEPT: usize = 8;
 
+/// How many of the last compute misses a [`RealtimeLog`] keeps.
+pub const COMPUTE_MISSES_KEPT: usize = 32;
+
 /// One of the longest ticks.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct SlowTick {
@@ -143,7 +146,7 @@ pub struct RealtimeLog {
     worst: [SlowTick; WORST_KEPT],
     worst_len: usize,
     /// The last compute misses, a ring indexed by `misses.compute`.
-    compute_misses: [SlowTick; WORST_KEPT],
+    compute_misses: [SlowTick; COMPUTE_MISSES_KEPT],
 }
 
 impl RealtimeLog {
@@ -158,7 +161,7 @@ impl RealtimeLog {
             misses: Misses::default(),
             worst: [SlowTick::default(); WORST_KEPT],
             worst_len: 0,
-            compute_misses: [SlowTick::default(); WORST_KEPT],
+            compute_misses: [SlowTick::default(); COMPUTE_MISSES_KEPT],
         }
     }
 
@@ -201,7 +204,8 @@ impl RealtimeLog {
         let miss = classify(self.period_ns, &t);
         match miss {
             Some(MissCause::Compute) => {
-                self.compute_misses[(self.misses.compute % WORST_KEPT as u64) as usize] = slow;
+                let ring = COMPUTE_MISSES_KEPT as u64;
+                self.compute_misses[(self.misses.compute % ring) as usize] = slow;
                 self.misses.compute += 1;
                 self.misses.compute_last_at_ns = Some(at_ns);
             }
@@ -237,12 +241,11 @@ impl RealtimeLog {
         v
     }
 
-    /// The last [`WORST_KEPT`] compute misses, oldest first.
+    /// The last [`COMPUTE_MISSES_KEPT`] compute misses, oldest first.
     pub fn last_compute_misses(&self) -> Vec<SlowTick> {
-        let n = self.misses.compute;
-        let kept = n.min(WORST_KEPT as u64);
-        (n - kept..n)
-            .map(|i| self.compute_misses[(i % WORST_KEPT as u64) as usize])
+        let (n, ring) = (self.misses.compute, COMPUTE_MISSES_KEPT as u64);
+        (n - n.min(ring)..n)
+            .map(|i| self.compute_misses[(i % ring) as usize])
             .collect()
     }
 
@@ -478,14 +481,17 @@ mod tests {
         let mut log = RealtimeLog::new(100);
         log.begin(P, None);
         assert!(log.last_compute_misses().is_empty());
-        for i in 0..20u64 {
-            // Every other tick is a compute miss: ticks 1, 3, ..., 19.
+        // 10 more compute misses than are kept: every other tick, 1, 3, ...
+        let n = 2 * COMPUTE_MISSES_KEPT as u64 + 20;
+        for i in 0..n {
             let cpu = if i % 2 == 1 { 2 * P } else { 10_000 };
             log.record(i * P, t(0, cpu, cpu), Stages::default());
         }
         let ticks: Vec<u64> = log.last_compute_misses().iter().map(|m| m.tick).collect();
-        assert_eq!(ticks, [5, 7, 9, 11, 13, 15, 17, 19]);
-        assert_eq!(log.misses.compute_last_at_ns, Some(19 * P));
+        let want: Vec<u64> = (0..n).filter(|i| i % 2 == 1).skip(10).collect();
+        assert_eq!(ticks, want);
+        assert_eq!(ticks.len(), COMPUTE_MISSES_KEPT);
+        assert_eq!(log.misses.compute_last_at_ns, Some((n - 1) * P));
     }
 
     #[test]
