@@ -497,7 +497,9 @@ fn markdown(measured: &[Measured], quick: bool, duration_s: f64, have_ct: bool) 
          is decoded at the start of the tick, so it counts in the tick's compute, not in its \
          wake-up. A tick that ends after the next deadline is a miss: the **compute**'s when \
          the tick's own CPU time (CLOCK_THREAD_CPUTIME_ID) exceeds a period, **preempted** when \
-         its CPU time fits but its wall time does not, else a **late wake-up**'s.\n"
+         its CPU time fits but its wall time does not, else a **late wake-up**'s. (In a virtual \
+         machine a thread's CPU time also counts what the hypervisor took from its virtual CPU, \
+         so a compute miss there can be the host's.)\n"
     );
     let _ = writeln!(
         md,
