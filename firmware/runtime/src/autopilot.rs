@@ -40,6 +40,7 @@ use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
 use crate::commander::{Commander, Event, LossAction, Mode, TickInputs, SETPOINT_FRESH_US};
 use crate::events::{Cursor, EventLog};
+use crate::flight::CertOutcome;
 use crate::flight::{
     onboard_reference, BodyState, ConfigError, Flight, GuidedBounds, OnboardReference,
     ReferenceBounds, TickOutput,
@@ -250,6 +251,8 @@ pub struct Autopilot {
     last_diag: Option<TickDiagnostics>,
     pub(crate) prearm_ok: bool,
     pub(crate) prearm_dirty: bool,
+    /// The last certification of each reference.
+    pub(crate) cert_cache: CertCache,
     /// Unix time minus the monotonic clock \[µs\], when the host knows it.
     pub unix_offset_us: Option<u64>,
 }
@@ -318,20 +321,65 @@ pub fn guided_bounds(p: &Params) -> GuidedBounds {
     }
 }
 
+/// The last certification of each reference (Mission's on-board one, and the guided modes'),
+/// with the configuration it was made for: the parameters and the obstacle classes.
+/// Certification (docs/math.md §18.2) is a search costing milliseconds; a configuration is
+/// checked at each parameter change, again by the pre-arm check, at arming and at engaging,
+/// so without this the same search would run four times, the last two inside the tick. A hit
+/// needs the very same parameters and classes, so what is certified is unchanged.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct CertCache {
+    /// Index 0: the guided reference; 1: Mission's.
+    entries: [Option<(Params, ObstacleClasses, CertOutcome)>; 2],
+}
+
+/// The obstacle classes a filter is certified over.
+type ObstacleClasses = heapless::Vec<(f32, f32), { crate::obstacles::MAX_OBSTACLES + 1 }>;
+
+impl CertCache {
+    fn get(&self, p: &Params, classes: &[(f32, f32)], mission: bool) -> Option<CertOutcome> {
+        match &self.entries[usize::from(mission)] {
+            Some((kp, kc, outcome)) if kp == p && kc.as_slice() == classes => Some(*outcome),
+            _ => None,
+        }
+    }
+
+    fn put(&mut self, p: &Params, classes: &[(f32, f32)], mission: bool, outcome: CertOutcome) {
+        let mut c = ObstacleClasses::new();
+        for &x in classes {
+            if c.push(x).is_err() {
+                // More classes than a table can make: do not keep it.
+                return;
+            }
+        }
+        self.entries[usize::from(mission)] = Some((p.clone(), c, outcome));
+    }
+}
+
 /// The flight controller, and the on-board reference for Mission, built from the parameters
 /// and engaged at `body`, with its filter certified over the obstacle classes `classes`
-/// (docs/math.md §18) for the mode's reference: what the pre-arm check builds and drops.
+/// (docs/math.md §18) for the mode's reference: what the pre-arm check builds and drops. The
+/// certification comes from `cache` when the same configuration was certified before.
 pub(crate) fn build_flight(
     p: &Params,
     body: &BodyState,
     classes: &[(f32, f32)],
     mission: bool,
+    cache: &mut CertCache,
 ) -> Result<(Flight, OnboardReference), ConfigError> {
     let reference = onboard_reference(p)?;
     let guided = guided_bounds(p);
     let bounds: &dyn ReferenceBounds = if mission { &reference } else { &guided };
     let mut flight = Flight::new(p, body, bounds)?;
-    flight.certify(classes, bounds, 1.0 / p.get(Id::COM_RATE_HZ))?;
+    let outcome = match cache.get(p, classes, mission) {
+        Some(o) => o,
+        None => {
+            let o = flight.certificate_for(classes, bounds, 1.0 / p.get(Id::COM_RATE_HZ));
+            cache.put(p, classes, mission, o);
+            o
+        }
+    };
+    flight.apply_certificate(outcome, bounds)?;
     Ok((flight, reference))
 }
 
@@ -381,6 +429,7 @@ impl Autopilot {
             last_diag: None,
             prearm_ok: false,
             prearm_dirty: true,
+            cert_cache: CertCache::default(),
             unix_offset_us: None,
         };
         ap.apply_clearance();
@@ -790,8 +839,8 @@ impl Autopilot {
             .map_or(BodyState::at_rest(Vector3::zeros(), 0.0), |s| s.body);
         // Both references: the on-board one (Mission) and the guided modes'.
         let classes = self.obstacles.classes();
-        build_flight(&self.params, &body, &classes, true)?;
-        build_flight(&self.params, &body, &classes, false).map(|_| ())
+        build_flight(&self.params, &body, &classes, true, &mut self.cert_cache)?;
+        build_flight(&self.params, &body, &classes, false, &mut self.cert_cache).map(|_| ())
     }
 
     /// The clearance parameters are consistent: 0 < δ < δ₁ and the fence margins
@@ -827,7 +876,15 @@ impl Autopilot {
         };
         let mission = self.commander.mode == Mode::Mission;
         if let Err(e) = self.check_clearances().and_then(|_| {
-            build_flight(&self.params, &s.body, &self.obstacles.classes(), mission).map(|_| ())
+            let classes = self.obstacles.classes();
+            build_flight(
+                &self.params,
+                &s.body,
+                &classes,
+                mission,
+                &mut self.cert_cache,
+            )
+            .map(|_| ())
         }) {
             self.config_error("arming refused", &e);
             return Err(());
@@ -948,7 +1005,8 @@ impl Autopilot {
     /// Builds (or rebuilds) the flight controller at the vehicle's state `s`.
     fn engage(&mut self, s: &BodyState, time_us: u64) {
         let mission = self.commander.mode == Mode::Mission;
-        match build_flight(&self.params, s, &self.obstacles.classes(), mission) {
+        let classes = self.obstacles.classes();
+        match build_flight(&self.params, s, &classes, mission, &mut self.cert_cache) {
             Ok((f, r)) => {
                 let dt = 1.0 / self.params.get(Id::COM_RATE_HZ);
                 if !mission {
@@ -1208,5 +1266,37 @@ impl Autopilot {
             }
             Event::LiftedOff => self.event(severity::INFO, "in the air"),
         }
+    }
+}
+
+#[cfg(test)]
+mod cert_cache_tests {
+    use super::*;
+
+    #[test]
+    fn a_certification_is_reused_only_for_the_same_parameters_classes_and_reference() {
+        let p = Params::new();
+        let body = BodyState::at_rest(Vector3::zeros(), 0.0);
+        let classes = [(0.9f32, 1.8f32)];
+        let mut cache = CertCache::default();
+        let (first, _) = build_flight(&p, &body, &classes, true, &mut cache).unwrap();
+        // Kept for this configuration, and only for it.
+        assert!(cache.get(&p, &classes, true).is_some());
+        assert!(cache.get(&p, &classes, false).is_none());
+        assert!(cache.get(&p, &[(0.5, 3.0)], true).is_none());
+        let mut other = p.clone();
+        other.set_id(Id::TRK_POLE1, 2.5).unwrap();
+        assert!(cache.get(&other, &classes, true).is_none());
+        // A flight built from the kept certification is certified as one built afresh.
+        let (again, _) = build_flight(&p, &body, &classes, true, &mut cache).unwrap();
+        let reference = onboard_reference(&p).unwrap();
+        let mut fresh = Flight::new(&p, &body, &reference).unwrap();
+        let direct = fresh
+            .certify(&classes, &reference, 1.0 / p.get(Id::COM_RATE_HZ))
+            .unwrap();
+        assert!(direct.is_some());
+        assert_eq!(first.certificate(), direct);
+        assert_eq!(again.certificate(), direct);
+        assert_eq!(again.plan().governor, fresh.plan().governor);
     }
 }

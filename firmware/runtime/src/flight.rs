@@ -370,6 +370,10 @@ pub struct TickOutput {
     pub diag: TickDiagnostics,
 }
 
+/// What a certification found: the certificate (None without obstacle classes), or why the
+/// search failed. See [`Flight::certificate_for`].
+pub type CertOutcome = Result<Option<Certificate<f32>>, ParamError>;
+
 /// The flight controller: law, mixer and the airframe, the safety plan and the governor.
 pub struct Flight {
     airframe: Airframe,
@@ -826,6 +830,16 @@ impl Flight {
         })
     }
 
+    /// The engaged filter's geometry (the governor is built on it).
+    fn engage_geometry(&self) -> cbfly_core::reference::governor::EngageGeometry<f32> {
+        match &self.law {
+            Law::PointMass(c) => c.filter().engage_geometry(),
+            Law::Unicycle { controller, .. } => controller.filter().engage_geometry(),
+            Law::Hierarchical(c) => c.filter().engage_geometry(),
+            Law::Dfl { controller, .. } => controller.filter().engage_geometry(),
+        }
+    }
+
     /// The filter's options and the governor the safety plan gave.
     pub fn plan(&self) -> &Plan<f32> {
         &self.plan
@@ -846,9 +860,23 @@ impl Flight {
         reference: &dyn ReferenceBounds,
         dt_s: f32,
     ) -> Result<Option<Certificate<f32>>, ConfigError> {
+        let outcome = self.certificate_for(classes, reference, dt_s);
+        self.apply_certificate(outcome, reference)
+    }
+
+    /// The expensive half of [`certify`](Self::certify): the certified approach speed over
+    /// `classes` (the search of docs/math.md §18.2), without changing the controller. It
+    /// depends only on the parameters the controller was built from, `classes`, `reference`'s
+    /// bounds and `dt_s`, so a caller may keep it for the same configuration.
+    pub fn certificate_for(
+        &self,
+        classes: &[(f32, f32)],
+        reference: &dyn ReferenceBounds,
+        dt_s: f32,
+    ) -> CertOutcome {
         let speed = reference.max_speed_m_s();
         let search = (2.0 * speed).clamp(2.0, 25.0);
-        let (cert, engage) = match &self.law {
+        let (cert, _) = match &self.law {
             Law::PointMass(c) => (
                 self.certify_law(
                     c.filter(),
@@ -894,7 +922,21 @@ impl Flight {
                 controller.filter().engage_geometry(),
             ),
         };
-        let cert = cert.map_err(|e| ConfigError::param("CBF_DELTA", e))?;
+        cert
+    }
+
+    /// The cheap half of [`certify`](Self::certify): judges `outcome` (from
+    /// [`certificate_for`](Self::certificate_for) on this configuration) against
+    /// `reference`'s speed and sets the governor's approach limit, or refuses naming the
+    /// parameter.
+    pub fn apply_certificate(
+        &mut self,
+        outcome: CertOutcome,
+        reference: &dyn ReferenceBounds,
+    ) -> Result<Option<Certificate<f32>>, ConfigError> {
+        let speed = reference.max_speed_m_s();
+        let engage = self.engage_geometry();
+        let cert = outcome.map_err(|e| ConfigError::param("CBF_DELTA", e))?;
         self.certificate = cert;
         let judged = if reference.refused_when_too_fast() {
             speed
