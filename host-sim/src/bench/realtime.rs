@@ -264,13 +264,24 @@ fn measure(
 ) -> Result<Measured, String> {
     let dir = ctx.work_dir.join(config.suffix());
     std::fs::create_dir_all(&dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    let scenario = scenario_at(config.rate_hz, &dir)?;
+    let startup_params = crate::scenario::Scenario::load(&scenario)
+        .map_err(|e| format!("{}: {e}", scenario.display()))
+        .and_then(|s| {
+            crate::sitl::params::firmware_params(&s)
+                .map_err(|e| format!("{}: {}: {}", scenario.display(), e.path, e.message))
+        })?
+        .into_iter()
+        .map(|(n, v)| (n.to_string(), v))
+        .collect();
     let plan = session::Plan {
         rate_hz: config.rate_hz,
         fifo_priority: config.rt.then_some(FIFO_PRIORITY),
         timer_slack_ns: TIMER_SLACK_NS,
         range_us: RANGE_US,
         duration_s,
-        scenario: scenario_at(config.rate_hz, &dir)?,
+        startup_params,
+        scenario,
         cyclictest: cyclictest.map(Path::to_path_buf),
         dir,
     };
@@ -446,7 +457,7 @@ fn commands(quick: bool) -> Vec<String> {
         "# by hand, one configuration (1 kHz, default scheduler), three shells at once:".into(),
         format!(
             "cbfly-sim firmware --sim iceoryx2:rt --realtime --no-clients --param COM_RATE_HZ=1000 \
-             --timer-slack-ns {TIMER_SLACK_NS} --latency-out fw.json   # add --rt --rt-priority {FIFO_PRIORITY}; stop with SIGTERM"
+             --param NAME=VALUE...(the scenario's) --timer-slack-ns {TIMER_SLACK_NS} --latency-out fw.json   # add --rt --rt-priority {FIFO_PRIORITY}; stop with SIGTERM"
         ),
         format!(
             "cyclictest -q -i 1000 -h {RANGE_US} --histfile=ct.txt   # add -m -p {FIFO_PRIORITY}; stop with SIGINT \
@@ -513,7 +524,14 @@ fn markdown(measured: &[Measured], quick: bool, duration_s: f64, have_ct: bool) 
          set-up, the flight, the stop) and cyclictest's the same window. Both histograms go \
          through the same nearest-rank quantiles of the same 1 µs bins (latencies truncated \
          to whole µs, as cyclictest does). 4 kHz flies a copy of Example 4 with \
-         `control_rate_hz = 4000` and the firmware's `--param COM_RATE_HZ=4000`.\n"
+         `control_rate_hz = 4000` and the firmware's `--param COM_RATE_HZ=4000`. The \
+         firmware starts with the scenario's parameters (`--param NAME=VALUE` for each, what \
+         the simulator uploads), as a vehicle boots with its stored parameters: it checks and \
+         certifies that configuration once, before its loop starts, and the simulator's upload \
+         then finds every value in place. (A parameter change that alters the flight \
+         configuration is certified inside the loop, a search of several milliseconds: such \
+         a change on a running vehicle costs deadline misses, which this run does not \
+         make.)\n"
     );
     let _ = writeln!(
         md,

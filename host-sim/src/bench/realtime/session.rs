@@ -38,6 +38,10 @@ pub struct Plan {
     pub cyclictest: Option<PathBuf>,
     /// Scratch directory of this configuration.
     pub dir: PathBuf,
+    /// The scenario's firmware parameters, given to the firmware at start-up (`--param`), as a
+    /// vehicle boots with its stored parameters: the simulator's upload then finds every value
+    /// in place, and the configuration is certified once, before the loop starts.
+    pub startup_params: Vec<(String, f32)>,
 }
 
 /// Where a run's results are.
@@ -109,11 +113,20 @@ pub fn firmware_args(plan: &Plan, sim: &str, log: &Path) -> Vec<String> {
         "--quiet".into(),
         "--param".into(),
         format!("COM_RATE_HZ={}", plan.rate_hz),
+    ];
+    for (name, value) in plan
+        .startup_params
+        .iter()
+        .filter(|(n, _)| n != "COM_RATE_HZ")
+    {
+        v.extend(["--param".into(), format!("{name}={value}")]);
+    }
+    v.extend([
         "--timer-slack-ns".into(),
         plan.timer_slack_ns.to_string(),
         "--latency-out".into(),
         log.display().to_string(),
-    ];
+    ]);
     if let Some(p) = plan.fifo_priority {
         v.extend(["--rt".into(), "--rt-priority".into(), p.to_string()]);
     }
@@ -288,12 +301,19 @@ mod tests {
             timer_slack_ns: 1,
             range_us: 5000,
             duration_s: 10.0,
+            startup_params: vec![("COM_RATE_HZ".into(), 1000.0), ("CBF_MU".into(), 0.05)],
             scenario: "s.toml".into(),
             cyclictest: None,
             dir: "/w".into(),
         };
         let fw = firmware_args(&plan, "iceoryx2:x", Path::new("/w/l.json"));
         assert!(fw.windows(2).any(|w| w == ["--param", "COM_RATE_HZ=4000"]));
+        // The scenario's parameters go too, the rate only once (the plan's).
+        assert!(fw.windows(2).any(|w| w == ["--param", "CBF_MU=0.05"]));
+        assert_eq!(
+            fw.iter().filter(|a| a.starts_with("COM_RATE_HZ=")).count(),
+            1
+        );
         assert!(fw.windows(2).any(|w| w == ["--timer-slack-ns", "1"]));
         assert!(fw.windows(2).any(|w| w == ["--latency-out", "/w/l.json"]));
         assert!(!fw.contains(&"--rt".to_string()));
