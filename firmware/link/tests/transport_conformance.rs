@@ -82,7 +82,7 @@ const GIVE_UP: Duration = Duration::from_secs(30);
 struct Link {
     sim_spec: TransportSpec,
     fw_spec: TransportSpec,
-    /// Heap allocations one `send` may make in steady state (0, but 1 for iceoryx2 0.10).
+    /// Heap allocations one `send` makes in steady state (0, but 1 for iceoryx2 0.10).
     allocs_per_send: usize,
     /// Checked after a killed firmware process was replaced (iceoryx2: no dead node is left).
     after_replacement: Option<fn(&TransportSpec)>,
@@ -598,8 +598,9 @@ mod cases {
     /// Case 7: No heap allocation in steady state: 10,000 ping-pong round trips (send, wait_readable
     /// and recv on both ends, all in this thread) allocate nothing on this thread — except, over
     /// iceoryx2, the one allocation per published sample that iceoryx2 0.10 makes inside
-    /// `Publisher::loan_uninit` (see shm.rs): the receive side (wait_readable + recv) must still
-    /// allocate nothing, and the send side at most `allocs_per_send` per send.
+    /// `Publisher::loan_uninit` (see shm.rs; no API of 0.10 avoids it): the receive side
+    /// (wait_readable + recv) must allocate nothing, and the send side exactly
+    /// `allocs_per_send` per send.
     pub fn steady_state_does_not_allocate(make: Factory) {
         let (link, mut sim, mut fw) = connected(make);
         let mut ping = [0u8; 64];
@@ -666,8 +667,11 @@ mod cases {
         );
         let sends = 2 * ROUND_TRIPS as usize;
         let send_allocs = allocs - recv_allocs;
-        assert!(
-            send_allocs <= link.allocs_per_send * sends,
+        // Exactly the budget: a transport that allocates less than its documented figure
+        // fails too, so the figure (docs/benchmarks.md quotes it) stays true.
+        assert_eq!(
+            send_allocs,
+            link.allocs_per_send * sends,
             "{sim_name} ↔ {fw_name}: {sends} sends allocated {send_allocs} times (budget {} \
              per send)",
             link.allocs_per_send

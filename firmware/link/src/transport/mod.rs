@@ -12,6 +12,9 @@
 //! (`send`, `recv`, `wait_readable`) do not touch the heap in steady state (the conformance suite
 //! counts allocations to check it). Decision: all transports are Unix-only (they wait with
 //! `poll(2)`/`ppoll(2)` through `nix`, which is safe code), which is what the host build targets.
+//! Every `wait_readable` first polls its link without sleeping, for up to [`SPIN`] (a lockstep
+//! peer answers within microseconds, sooner than the OS wakes a sleeping thread), then blocks;
+//! the spin adapts to whether the peer answers within it ([`spin`]).
 
 use core::fmt;
 use core::str::FromStr;
@@ -24,11 +27,13 @@ pub mod client;
 mod poll;
 pub mod serial;
 pub mod shm;
+pub mod spin;
 pub mod udp;
 
 pub use client::ClientSocket;
 pub use serial::SerialTransport;
 pub use shm::ShmTransport;
+pub use spin::SPIN;
 pub use udp::UdpTransport;
 
 /// A bidirectional byte link to one peer.
@@ -40,7 +45,9 @@ pub trait Transport {
     /// `buf.len() >= MAX_CHUNK` is guaranteed by callers.
     fn recv(&mut self, buf: &mut [u8]) -> Result<usize, TransportError>;
     /// Waits until bytes may be available or `timeout` elapses; Ok(true) when something is readable.
-    /// Must not busy-spin for the whole timeout: it may spin briefly (≤ ~50 µs) and then must block in the OS.
+    /// Must not busy-spin for the whole timeout: it may spin briefly (≤ ~200 µs, and not at all
+    /// where that cannot pay) and then must block in the OS.
+    /// The transports here spin adaptively for up to [`SPIN`] ([`spin::Spin`]), then block.
     fn wait_readable(&mut self, timeout: core::time::Duration) -> Result<bool, TransportError>;
     /// A short description for logs, e.g. "udp 127.0.0.1:4560".
     fn describe(&self) -> &str;

@@ -2,8 +2,8 @@
 //! in tests, one end of a socat PTY pair. The port is opened and configured (raw mode, 8N1, no
 //! flow control, exclusive access) by the `serialport` crate; after that the transport works on
 //! the file descriptor directly: `recv` reads only what `ppoll(2)` says is waiting, and
-//! `wait_readable` blocks in `ppoll(2)`, so neither allocates (serialport's own timed read
-//! builds a boxed error on every timeout). The role does not matter: both ends are alike. `send`
+//! `wait_readable` polls for the adaptive spin of [`super::spin`], then blocks in `ppoll(2)`,
+//! so neither allocates (serialport's own timed read builds a boxed error on every timeout). The role does not matter: both ends are alike. `send`
 //! writes the whole chunk, waiting for room in the tty's output buffer at most
 //! [`SEND_TIMEOUT`] plus twice the chunk's time on the wire; if the peer stops reading for that
 //! long it returns `Err(Io(TimedOut))` and the stream may hold a partial frame (the MAVLink parser
@@ -20,6 +20,7 @@ use std::time::{Duration, Instant};
 use serialport::{DataBits, FlowControl, Parity, StopBits, TTYPort};
 
 use super::poll::{self, Ready};
+use super::spin::Spin;
 use super::{Transport, TransportError};
 
 /// The base time `send` waits for room in the output buffer (more for slow lines).
@@ -31,6 +32,7 @@ pub struct SerialTransport {
     port: TTYPort,
     baud: u32,
     description: String,
+    spin: Spin,
 }
 
 fn hangup() -> io::Error {
@@ -54,6 +56,7 @@ impl SerialTransport {
             port,
             baud,
             description: format!("serial {path} @{baud}"),
+            spin: Spin::new(),
         })
     }
 
@@ -109,11 +112,18 @@ impl Transport for SerialTransport {
     }
 
     fn wait_readable(&mut self, timeout: Duration) -> Result<bool, TransportError> {
-        match poll::readable(self.fd(), timeout)? {
+        let start = Instant::now();
+        let fd = self.fd();
+        let ready = |left| match poll::readable(fd, left)? {
             Ready::Yes => Ok(true),
             Ready::TimedOut => Ok(false),
             Ready::Error | Ready::Hangup => Err(TransportError::Io(hangup())),
+        };
+        // `ppoll` without a timeout while spinning (see super::spin), then blocking.
+        if self.spin.until(start, timeout, || ready(Duration::ZERO))? {
+            return Ok(true);
         }
+        ready(timeout.saturating_sub(start.elapsed()))
     }
 
     fn describe(&self) -> &str {

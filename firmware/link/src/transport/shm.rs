@@ -1,9 +1,14 @@
-//! iceoryx2 shared-memory transport (`iceoryx2:NAME`): zero-copy publish–subscribe of
-//! [`ShmChunk`]s over two services, `cbfly/NAME/to_fw` and `cbfly/NAME/to_sim`, plus an event
-//! service of the same name per direction so the receiver can sleep in the OS: `send` publishes
-//! and then notifies; `wait_readable` checks, spins for at most [`SPIN`], then blocks in the
-//! listener's timed wait (consuming the activations) until a sample is there. Both sides
-//! `open_or_create` everything, so either may start first; bytes published while the other side
+//! iceoryx2 shared-memory transport (`iceoryx2:NAME`): zero-copy publish–subscribe of byte
+//! slices (`[u8]`, up to [`MAX_CHUNK`] per sample; a sample holds exactly the bytes sent, and
+//! only those are copied) over two services, `cbfly/NAME/to_fw` and `cbfly/NAME/to_sim`, plus
+//! an event service of the same name per direction so the receiver can sleep in the OS: `send`
+//! publishes and then notifies; `wait_readable` checks for a sample, spins (the adaptive spin
+//! of [`super::spin`], at most [`super::SPIN`]), then blocks in the listener's timed wait
+//! (consuming the activations) until a sample is there. The spin leaves the activations alone:
+//! while one is pending, iceoryx2's notifier sees the listener as notified already and skips
+//! its socket write (`iceoryx2-cal` `event/common.rs`, `Notifier::notify`), so when each side
+//! answers within the other's spin, neither makes a system call. Both sides `open_or_create`
+//! everything, so either may start first; bytes published while the other side
 //! has no subscriber yet are dropped (no history). Each subscriber buffers [`BUFFER_SAMPLES`]
 //! samples and the services use SAFE OVERFLOW: when a reader falls that far behind, the OLDEST
 //! sample is overwritten (silently lost) and the publisher never blocks; the MAVLink parser
@@ -16,10 +21,13 @@
 //! installs no SIGINT/SIGTERM handlers in the host program. Ports use `ipc_threadsafe` so that
 //! the transport is `Send`. Heap: `recv` and `wait_readable` allocate nothing in steady state,
 //! but every `send` makes exactly [`ALLOCS_PER_SEND`] small allocation, inside iceoryx2 0.10
-//! itself: `Publisher::loan_uninit` boxes a per-sample shared state
+//! itself: `Publisher::loan_slice_uninit` (like `loan_uninit`) boxes a per-sample shared state
 //! (`ChunkMutSharedState::new` → `ArcThreadSafetyPolicy::new`, an `Arc` for `ipc_threadsafe`,
-//! an `Rc` for `ipc`), and every pub/sub or request-response loan goes through it. The
-//! conformance suite holds this transport to that budget; UDP and serial allocate nothing.
+//! an `Rc` for `ipc`), and every pub/sub or request-response loan goes through it; no
+//! publisher setting or other API of 0.10 avoids it (docs/benchmarks.md, "Allocations over
+//! iceoryx2", gives the upstream lines, and why the blackboard pattern, which does not
+//! allocate, cannot carry this link). The conformance suite holds this transport to that
+//! budget; UDP and serial allocate nothing.
 
 use core::time::Duration;
 use std::time::Instant;
@@ -31,37 +39,21 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
+use super::spin::Spin;
 use super::{Role, Transport, TransportError, MAX_CHUNK};
 
 /// How many samples each subscriber buffers before the oldest is overwritten.
 pub const BUFFER_SAMPLES: usize = 256;
 /// Heap allocations one `send` (of at most MAX_CHUNK bytes) makes in steady state: the
-/// per-sample shared state iceoryx2 0.10 allocates in `Publisher::loan_uninit` (see the module
-/// docs). Nothing else on the send, receive or wait paths allocates.
+/// per-sample shared state iceoryx2 0.10 allocates in every loan (see the module docs). Nothing else on the send, receive or wait paths allocates.
 pub const ALLOCS_PER_SEND: usize = 1;
-/// How long `wait_readable` spins on the subscriber before it blocks on the event.
-pub const SPIN: Duration = Duration::from_micros(20);
 /// Publishers and subscribers a service admits: one per side plus room for a restarted peer
 /// whose dead predecessor has not been cleaned up yet.
 const MAX_PORTS: usize = 4;
 
 type Svc = ipc_threadsafe::Service;
-type ChunkService = publish_subscribe::PortFactory<Svc, ShmChunk, ()>;
+type ChunkService = publish_subscribe::PortFactory<Svc, [u8], ()>;
 type EventService = event::PortFactory<Svc>;
-
-/// One shared-memory sample: `len` bytes of `bytes` are valid. The type name is fixed, so any
-/// program using this layout (and name) can join the services. (The `ZeroCopySend` derive's
-/// `unsafe impl` is generated code, which the crate's `unsafe_code = deny` does not flag; the
-/// type is plain old data — `repr(C)`, no pointers — so the impl is sound.)
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("cbfly::link::ShmChunk")]
-#[repr(C)]
-pub struct ShmChunk {
-    /// How many bytes of `bytes` are valid (1..=MAX_CHUNK).
-    pub len: u32,
-    /// The chunk.
-    pub bytes: [u8; MAX_CHUNK],
-}
 
 fn ipc_err(what: &str, e: impl core::fmt::Debug) -> TransportError {
     TransportError::Ipc(format!("{what}: {e:?}"))
@@ -70,12 +62,13 @@ fn ipc_err(what: &str, e: impl core::fmt::Debug) -> TransportError {
 /// An iceoryx2 link to the peer under one NAME. See the module docs.
 pub struct ShmTransport {
     // Field order is drop order: ports first, then the services, then the node.
-    publisher: Publisher<Svc, ShmChunk, ()>,
-    subscriber: Subscriber<Svc, ShmChunk, ()>,
+    publisher: Publisher<Svc, [u8], ()>,
+    subscriber: Subscriber<Svc, [u8], ()>,
     notifier: Notifier<Svc>,
     listener: Listener<Svc>,
     _services: (ChunkService, ChunkService, EventService, EventService),
     _node: Node<Svc>,
+    spin: Spin,
     description: String,
 }
 
@@ -99,7 +92,7 @@ fn pubsub(node: &Node<Svc>, name: &str) -> Result<ChunkService, TransportError> 
     let service_name =
         ServiceName::new(name).map_err(|e| ipc_err(&format!("service name '{name}'"), e))?;
     node.service_builder(&service_name)
-        .publish_subscribe::<ShmChunk>()
+        .publish_subscribe::<[u8]>()
         .enable_safe_overflow(true)
         .subscriber_max_buffer_size(BUFFER_SAMPLES)
         .subscriber_max_borrowed_samples(2)
@@ -150,6 +143,7 @@ impl ShmTransport {
 
         let publisher = out_ps
             .publisher_builder()
+            .initial_max_slice_len(MAX_CHUNK)
             .max_loaned_samples(1)
             .backpressure_strategy(BackpressureStrategy::DiscardData)
             .create()
@@ -175,6 +169,7 @@ impl ShmTransport {
             listener,
             _services: (out_ps, in_ps, out_ev, in_ev),
             _node: node,
+            spin: Spin::new(),
             description: format!("iceoryx2 {name} ({who}: sends {out_name}, receives {in_name})"),
         })
     }
@@ -188,16 +183,11 @@ impl ShmTransport {
     fn publish(&mut self, chunk: &[u8]) -> Result<(), TransportError> {
         let sample = self
             .publisher
-            .loan_uninit()
+            .loan_slice_uninit(chunk.len())
             .map_err(|e| ipc_err("loan a sample", e))?;
-        let mut payload = ShmChunk {
-            len: chunk.len() as u32,
-            bytes: [0; MAX_CHUNK],
-        };
-        payload.bytes[..chunk.len()].copy_from_slice(chunk);
         // Ok(0 subscribers) is fine: nobody is listening yet, the bytes are dropped.
         sample
-            .write_payload(payload)
+            .write_from_slice(chunk)
             .send()
             .map_err(|e| ipc_err("send a sample", e))?;
         Ok(())
@@ -228,36 +218,39 @@ impl Transport for ShmTransport {
                 return Ok(0);
             };
             let payload = sample.payload();
-            let n = (payload.len as usize).min(MAX_CHUNK).min(buf.len());
+            let n = payload.len().min(buf.len());
             if n == 0 {
                 continue;
             }
-            buf[..n].copy_from_slice(&payload.bytes[..n]);
+            buf[..n].copy_from_slice(&payload[..n]);
             return Ok(n);
         }
     }
 
     fn wait_readable(&mut self, timeout: Duration) -> Result<bool, TransportError> {
-        // Consume activations left over from samples already read, so they do not wake us.
-        self.listener
-            .try_wait(|_| {})
-            .map_err(|e| ipc_err("collect events", e))?;
-        if self.has_samples()? {
-            return Ok(true);
-        }
+        // Spin first, WITHOUT collecting the event service's activations: while an activation
+        // is pending, iceoryx2's notifier sees the listener as already notified and skips its
+        // socket write, so a peer that answers within the spin costs neither side a syscall.
         let start = Instant::now();
-        let spin = SPIN.min(timeout);
-        while start.elapsed() < spin {
-            if self.has_samples()? {
-                return Ok(true);
-            }
-            core::hint::spin_loop();
+        let Self {
+            spin, subscriber, ..
+        } = self;
+        let has_samples = || {
+            subscriber
+                .has_samples()
+                .map_err(|e| ipc_err("check for samples", e))
+        };
+        if spin.until(start, timeout, has_samples)? {
+            return Ok(true);
         }
         loop {
             let left = timeout.saturating_sub(start.elapsed());
             if left.is_zero() {
                 return self.has_samples();
             }
+            // Collects the activations and returns at once if one was pending (most likely
+            // left over from samples already read, in which case the next turn blocks);
+            // otherwise sleeps on the event until the peer notifies or `left` passes.
             match self.listener.timed_wait(|_| {}, left) {
                 // A signal cut the wait short (a socket timeout is never restarted): look again.
                 Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}

@@ -4,7 +4,8 @@
 //! a new ephemeral port); until it knows a peer, `send` drops the bytes. The firmware binds an
 //! ephemeral port (`127.0.0.1:0` for a loopback simulator, the unspecified address otherwise) and
 //! `connect`s to the spec's address, so it only hears from the simulator. The socket is
-//! non-blocking; `wait_readable` blocks in `ppoll(2)`. A missing peer is not an error: the ICMP
+//! non-blocking; `wait_readable` polls it (`ppoll(2)` without a timeout) for the adaptive spin of
+//! [`super::spin`], then blocks in `ppoll(2)`. A missing peer is not an error: the ICMP
 //! "port unreachable" that Linux reports as ECONNREFUSED on a connected socket is swallowed, and
 //! a full send buffer (EWOULDBLOCK, not seen on loopback in practice) drops the datagram and
 //! counts it ([`UdpTransport::dropped_sends`]). UDP can lose datagrams under overload; the MAVLink
@@ -17,6 +18,7 @@ use std::os::unix::io::AsRawFd;
 use std::time::{Duration, Instant};
 
 use super::poll::{self, Ready};
+use super::spin::Spin;
 use super::{Transport, TransportError, MAX_CHUNK};
 
 /// Which end this socket is.
@@ -35,6 +37,7 @@ pub struct UdpTransport {
     mode: Mode,
     description: String,
     dropped_sends: u64,
+    spin: Spin,
 }
 
 /// Errors that mean "the peer is not there (yet)" rather than a broken socket.
@@ -60,6 +63,7 @@ impl UdpTransport {
                 mode: Mode::Simulator { peer: None },
                 description: format!("udp {bound} (simulator)"),
                 dropped_sends: 0,
+                spin: Spin::new(),
             },
             bound,
         ))
@@ -84,6 +88,7 @@ impl UdpTransport {
             mode: Mode::Firmware,
             description: format!("udp {sim} (firmware, from {local})"),
             dropped_sends: 0,
+            spin: Spin::new(),
         })
     }
 
@@ -160,22 +165,29 @@ impl Transport for UdpTransport {
 
     fn wait_readable(&mut self, timeout: Duration) -> Result<bool, TransportError> {
         let start = Instant::now();
-        let mut left = timeout;
+        let Self { socket, spin, .. } = self;
+        // Some(readable), or None after clearing a pending ICMP error (peer not there).
+        let check = |left: Duration| -> Result<Option<bool>, TransportError> {
+            match poll::readable(socket.as_raw_fd(), left)? {
+                Ready::Yes | Ready::Hangup => Ok(Some(true)),
+                Ready::TimedOut => Ok(Some(false)),
+                Ready::Error => match socket.take_error()? {
+                    Some(e) if !peer_missing(&e) => Err(TransportError::Io(e)),
+                    _ => Ok(None),
+                },
+            }
+        };
+        // `ppoll` without a timeout while spinning (see super::spin), then blocking.
+        if spin.until(start, timeout, || {
+            Ok::<_, TransportError>(check(Duration::ZERO)? == Some(true))
+        })? {
+            return Ok(true);
+        }
         loop {
-            match poll::readable(self.socket.as_raw_fd(), left)? {
-                Ready::Yes | Ready::Hangup => return Ok(true),
-                Ready::TimedOut => return Ok(false),
-                Ready::Error => {
-                    // A pending ICMP error (peer not there): clear it and keep waiting.
-                    match self.socket.take_error()? {
-                        Some(e) if !peer_missing(&e) => return Err(TransportError::Io(e)),
-                        _ => {}
-                    }
-                    left = timeout.saturating_sub(start.elapsed());
-                    if left.is_zero() {
-                        return Ok(false);
-                    }
-                }
+            match check(timeout.saturating_sub(start.elapsed()))? {
+                Some(readable) => return Ok(readable),
+                None if start.elapsed() >= timeout => return Ok(false),
+                None => {}
             }
         }
     }
