@@ -4,7 +4,9 @@
 //! - **Lockstep**: block on the link (the transport's wait spins briefly, then sleeps in the
 //!   OS), decode what arrived, and run one tick per HIL_SENSOR, on simulator time, right when
 //!   that HIL_SENSOR is decoded — so every frame the simulator sent before it (ODOMETRY, obstacle
-//!   reports) has been applied. The tick's replies are sent at once.
+//!   reports) has been applied. The tick's replies are sent as soon as the chunk that held the
+//!   HIL_SENSOR is decoded, before anything else (the client links, the housekeeping), which
+//!   then overlaps the simulator's own work.
 //! - **Real time**: one tick per period (`COM_RATE_HZ`, default 1 kHz) at absolute deadlines
 //!   `start + k·period` on the monotonic clock, reading the latest state; a tick that ends after
 //!   its next deadline is a deadline miss (counted, and the schedule skips ahead instead of
@@ -32,6 +34,7 @@ use crate::autopilot::Autopilot;
 use crate::outbox::Outbox;
 use crate::streams::LinkKind;
 
+pub mod affinity;
 pub mod realtime;
 
 /// A client link: its socket, parser and outbox (own sequence numbers).
@@ -150,6 +153,9 @@ impl Executive {
     /// Reads every client datagram waiting, handles it, and answers the client it came from;
     /// then each link's due streams (after a tick) and its new events.
     fn serve_clients(&mut self, ticked: bool) -> Result<(), TransportError> {
+        if self.clients.is_empty() {
+            return Ok(());
+        }
         let now = self.now_us();
         let Self {
             autopilot,
@@ -208,11 +214,14 @@ impl Executive {
         r
     }
 
-    /// Decodes what has arrived; in lockstep runs a tick for every HIL_SENSOR. Returns the
-    /// number of ticks run.
+    /// Decodes what has arrived; in lockstep runs a tick for every HIL_SENSOR, and sends the
+    /// replies as soon as the chunk that ticked is decoded (before looking for more), so the
+    /// simulator's wait for them does not include this side's next `recv`. Returns the number
+    /// of ticks run.
     fn drain(&mut self, link: &mut dyn Transport) -> Result<u32, TransportError> {
         let mut ticks = 0;
         loop {
+            let ticks_before = ticks;
             let n = link.recv(&mut self.buf[..])?;
             if n == 0 {
                 break;
@@ -250,6 +259,9 @@ impl Executive {
             if self.datagram {
                 let errors = parser.stats().errors();
                 parser.end_of_datagram(|f| on_frame(f, errors));
+            }
+            if ticks > ticks_before {
+                self.flush(link)?;
             }
         }
         if ticks > 0 {
