@@ -1,6 +1,7 @@
 //! End to end with real processes: `cbfly-sim` flies the paper's examples against a real
-//! firmware over iceoryx2, UDP and in process; faults on the link, a dying firmware and a
-//! dying simulator; a real-time run; the flight log read by pymavlink.
+//! firmware over iceoryx2, UDP and in process (and Example 4 over serial, a socat PTY pair);
+//! faults on the link, a dying firmware and a dying simulator; a real-time run; the flight
+//! log read by pymavlink.
 //!
 //! The firmware process is always `cbfly-sim firmware --no-clients`, the runtime built with
 //! this very `cbfly-sim` (no `cbfly-fw` binary is looked up).
@@ -198,6 +199,77 @@ fn a_fast_line_through_obstacles_is_safe_through_the_firmware() {
         );
         assert!(worst < 0.01, "{tag}: the firmware strays {worst} m");
     }
+}
+
+/// A socat PTY pair (the serial transport's test line), killed when dropped.
+struct PtyPair {
+    child: Child,
+    sim: PathBuf,
+    firmware: PathBuf,
+}
+
+impl PtyPair {
+    fn start(tag: &str) -> PtyPair {
+        let dir = out_dir(tag);
+        std::fs::create_dir_all(&dir).unwrap();
+        let (sim, firmware) = (dir.join("ttySim"), dir.join("ttyFw"));
+        let pty = |p: &Path| format!("pty,raw,echo=0,link={}", p.display());
+        let child = Command::new("socat")
+            .args([pty(&sim), pty(&firmware)])
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("socat runs (the serial tests need it: apt-get install socat)");
+        let t = Instant::now();
+        while !(sim.exists() && firmware.exists()) {
+            assert!(t.elapsed() < Duration::from_secs(30), "socat made no PTYs");
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        PtyPair {
+            child,
+            sim,
+            firmware,
+        }
+    }
+}
+
+impl Drop for PtyPair {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Over a serial line (a socat PTY pair: a byte stream, not datagrams) the firmware flies
+/// Example 4 exactly as over iceoryx2: the same bytes in trajectory.csv.
+#[test]
+fn example4_over_serial_is_byte_identical_to_iceoryx2() {
+    let pty = PtyPair::start("ex4-serial-pty");
+    let (ser, s_ser) = run_ok(
+        "example4-quadrotor-dfl.toml",
+        &format!("serial:{}", pty.sim.display()),
+        "ex4-serial",
+        &[
+            "--duration",
+            "3",
+            "--firmware-link",
+            &format!("serial:{}", pty.firmware.display()),
+        ],
+    );
+    let (ice, _) = run_ok(
+        "example4-quadrotor-dfl.toml",
+        "iceoryx2",
+        "ex4-serial-iceoryx2",
+        &["--duration", "3"],
+    );
+    assert_eq!(s_ser["ticks"], 3001);
+    assert_eq!(s_ser["link_errors"], 0, "{s_ser}");
+    assert_eq!(
+        std::fs::read(ser.join("trajectory.csv")).unwrap(),
+        std::fs::read(ice.join("trajectory.csv")).unwrap(),
+        "serial and iceoryx2 differ"
+    );
 }
 
 #[test]

@@ -8,7 +8,9 @@
 //!    at t = −dt, ARM and AUTO.MISSION.
 //! 3. **Run** ([`super::step`]): every control period the shared stepping core (sensors, the
 //!    firmware's answer, the record, the plant step). In lockstep it waits for the answer
-//!    stamped with the step's time; in real time the plant steps on the wall clock
+//!    stamped with the step's time, with this thread and a firmware of ours pinned to two
+//!    different CPUs for the run ([`Running::pin_apart`]: the waits spin, which pays only
+//!    while each side has its own CPU); in real time the plant steps on the wall clock
 //!    (`start + k·dt`) with the latest answer, and steps that start more than a period late
 //!    are counted.
 //!
@@ -16,6 +18,8 @@
 //! exits, or no actuator message for [`FIRMWARE_TIMEOUT`]), the run stops with an error and
 //! the records so far.
 
+use std::fs::File;
+use std::io::BufWriter;
 use std::path::Path;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
@@ -63,7 +67,16 @@ pub struct SitlRun {
     pub report: FirmwareReport,
     /// Set when the run stopped early.
     pub error: Option<String>,
+    /// Wall time of the run phase alone (every tick from t = 0, without the connection and
+    /// the set-up) \[s\]; `None` when the set-up failed.
+    pub stepping_s: Option<f64>,
+    /// Every tick's round trip, when [`run_probed`] was asked for them \[ns\] (see
+    /// [`Stepper::record_round_trips`]).
+    pub round_trips_ns: Vec<u32>,
 }
+
+/// The flight.tlog write buffer: a write(2) every few hundred ticks, not every dozen.
+const TLOG_BUFFER_BYTES: usize = 1 << 20;
 
 /// Runs `s` over SITL and returns its records; `Err` when the run could not start at all.
 pub fn run(
@@ -72,10 +85,22 @@ pub fn run(
     tlog_path: &Path,
     progress: &mut dyn FnMut(f64),
 ) -> Result<SitlRun, String> {
+    run_probed(s, opts, tlog_path, progress, false)
+}
+
+/// [`run`], also timing every tick's round trip when `round_trips` (for the benchmarks).
+pub fn run_probed(
+    s: &Scenario,
+    opts: &SitlOptions,
+    tlog_path: &Path,
+    progress: &mut dyn FnMut(f64),
+    round_trips: bool,
+) -> Result<SitlRun, String> {
     let params =
         super::params::firmware_params(s).map_err(|e| format!("{}: {}", e.path, e.message))?;
-    let tlog =
-        TlogWriter::create(tlog_path).map_err(|e| format!("{}: {e}", tlog_path.display()))?;
+    let tlog = File::create(tlog_path)
+        .map(|f| TlogWriter::new(BufWriter::with_capacity(TLOG_BUFFER_BYTES, f)))
+        .map_err(|e| format!("{}: {e}", tlog_path.display()))?;
     let spawn = SpawnArgs {
         realtime: opts.realtime,
         verbose: opts.verbose,
@@ -108,6 +133,12 @@ pub fn run(
 
     let mut out = SitlRun::default();
     out.records.reserve(s.ticks + 1);
+    if round_trips {
+        stepper.record_round_trips(s.ticks + 1);
+    }
+    // Lockstep: the firmware and this thread on two different CPUs (Running::pin_apart).
+    let pinned = (!opts.realtime).then(|| running.pin_apart()).flatten();
+    let started = Instant::now();
     let r = if opts.realtime {
         fly_realtime(
             s,
@@ -129,9 +160,12 @@ pub fn run(
             progress,
         )
     };
+    out.stepping_s = Some(started.elapsed().as_secs_f64());
+    drop(pinned);
     if let Err(e) = r {
         out.error = Some(e.to_string());
     }
+    out.round_trips_ns = stepper.take_round_trips_ns();
     out.report = stepper.report;
     out.report.sim_link_errors = link.parse_errors();
     link.flush_tlog()?;

@@ -123,12 +123,45 @@ impl Running {
         }
     }
 
+    /// Pins the firmware and the calling thread to two different CPUs (see
+    /// `cbfly_runtime::executive::affinity` for why), when this process may use two and the
+    /// firmware is ours (a started process or the in-process thread); `None` when not pinned.
+    /// The calling thread gets its CPUs back when the result is dropped.
+    pub fn pin_apart(&self) -> Option<Pinned> {
+        use cbfly_runtime::executive::affinity;
+        use std::os::unix::thread::JoinHandleExt;
+        let (mine, theirs) = affinity::pair()?;
+        let previous = affinity::allowed(0).ok()?;
+        let pinned = match self {
+            Self::Process(c) => affinity::set(c.id(), &[theirs]),
+            Self::Thread {
+                handle: Some(h), ..
+            } => affinity::set_thread(h.as_pthread_t(), &[theirs]),
+            _ => return None,
+        };
+        pinned.ok()?;
+        affinity::set(0, &[mine]).ok()?;
+        Some(Pinned { previous })
+    }
+
     /// The process id of a started firmware process.
     pub fn pid(&self) -> Option<u32> {
         match self {
             Self::Process(c) => Some(c.id()),
             _ => None,
         }
+    }
+}
+
+/// The calling thread pinned by [`Running::pin_apart`]; its CPUs are given back on drop.
+#[derive(Debug)]
+pub struct Pinned {
+    previous: Vec<usize>,
+}
+
+impl Drop for Pinned {
+    fn drop(&mut self) {
+        let _ = cbfly_runtime::executive::affinity::set(0, &self.previous);
     }
 }
 

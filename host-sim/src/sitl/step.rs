@@ -4,10 +4,13 @@
 //! 1. the sensor set, at simulator time `T0_US + k·dt`: OBSTACLE_DISTANCE_3D for each sphere
 //!    within the sensor's range, HIL_STATE_QUATERNION, ODOMETRY, HIL_GPS (5 Hz) and
 //!    **HIL_SENSOR last** (PX4's simulator interface, docs/architecture.md §2);
+//!    — batched by the link into one write, handed to the transport before the wait;
 //! 2. the firmware's answer ([`Answer`]): in lockstep the HIL_ACTUATOR_CONTROLS stamped with
 //!    the same time (and the tick's DEBUG_FLOAT_ARRAY diagnostics just before it), waited for
 //!    up to [`FIRMWARE_TIMEOUT`]; in real time whatever arrived last;
-//! 3. the tick's [`Record`]: the plant's state with the firmware's diagnostics;
+//! 3. the tick's [`Record`]: the plant's state with the firmware's diagnostics (the plant's
+//!    side, with the true barrier margin and the nearest obstacle, is computed while the
+//!    firmware works on the sensors: it does not depend on the answer);
 //! 4. the plant stepped by dt with the 16 actuator channels.
 //!
 //! While the firmware says it is disarmed (HIL_ACTUATOR_CONTROLS `mode` without
@@ -82,6 +85,7 @@ pub struct Stepper<'s> {
     last_answer: Option<Instant>,
     compute_total_us: f64,
     compute_n: u64,
+    round_trips_ns: Option<Vec<u32>>,
     /// The firmware's counters so far.
     pub report: FirmwareReport,
 }
@@ -111,6 +115,7 @@ impl<'s> Stepper<'s> {
             last_answer: None,
             compute_total_us: 0.0,
             compute_n: 0,
+            round_trips_ns: None,
             report: FirmwareReport::default(),
         })
     }
@@ -118,6 +123,18 @@ impl<'s> Stepper<'s> {
     /// Simulator time of period `k` (−1: the set-up tick before t = 0) \[µs\].
     pub fn time_us(&self, k: i64) -> u64 {
         (T0_US as i64 + k * self.dt_us as i64) as u64
+    }
+
+    /// From now on, times every step's round trip: from handing the sensor set to the
+    /// transport to having the firmware's answer (lockstep; in real time, the poll). Room for
+    /// `capacity` steps is made at once.
+    pub fn record_round_trips(&mut self, capacity: usize) {
+        self.round_trips_ns = Some(Vec::with_capacity(capacity));
+    }
+
+    /// The round trips recorded so far \[ns\] (empty when not asked for), and stops recording.
+    pub fn take_round_trips_ns(&mut self) -> Vec<u32> {
+        self.round_trips_ns.take().unwrap_or_default()
     }
 
     /// Whether the firmware's last answer said it is armed (`None` before any).
@@ -181,9 +198,16 @@ impl<'s> Stepper<'s> {
         let t_us = self.time_us(k as i64);
         self.send_sensors(link, plant, t_us, k)?;
         let t_s = k as f64 * self.s.dt_s;
+        let sent = self.round_trips_ns.is_some().then(Instant::now);
+        link.flush()?;
+        // The record's plant side needs no answer: computed while the firmware works.
+        let plant_side = plant_record(plant, t_s, self.s, &self.truth);
         match self.answer {
             Answer::Matching => self.await_answer(link, running, t_us, t_s)?,
             Answer::Latest => self.take_latest(link, running, t_s)?,
+        }
+        if let (Some(sent), Some(v)) = (sent, self.round_trips_ns.as_mut()) {
+            v.push(u32::try_from(sent.elapsed().as_nanos()).unwrap_or(u32::MAX));
         }
         let d = &self.diag;
         let r = &mut self.report;
@@ -196,7 +220,7 @@ impl<'s> Stepper<'s> {
         } else {
             0.0
         };
-        let mut rec = record_from(plant, t_s, self.s, &self.truth, d, &self.controls);
+        let mut rec = with_diagnostics(plant_side, plant, d, &self.controls);
         // Disarmed, or (real time) no answer yet: nothing was flown or measured.
         if self.armed != Some(true) {
             mark_unflown(&mut rec);
@@ -217,7 +241,7 @@ impl<'s> Stepper<'s> {
         let mut answer = None;
         let deadline = Instant::now() + FIRMWARE_TIMEOUT;
         while answer.is_none() {
-            link.poll(Duration::from_millis(100), &mut |f| {
+            link.poll_until(Duration::from_millis(100), &mut |f| {
                 if let Some(d) = f
                     .decode::<DebugFloatArray>()
                     .as_ref()
@@ -231,6 +255,7 @@ impl<'s> Stepper<'s> {
                 {
                     answer = Some((a.controls, a.mode));
                 }
+                answer.is_some()
             })?;
             if answer.is_none() {
                 link.check_stop()?;
@@ -321,17 +346,37 @@ fn mark_unflown(rec: &mut Record) {
     rec.reference_time_s = nan;
 }
 
-/// The tick's record: the plant's state, the firmware's diagnostics, the motors it commanded.
-fn record_from(
+/// The record's side that the firmware's answer does not change: the plant's state, its true
+/// barrier margin and nearest obstacle (and the offset from h − δ to h − δ₁ there).
+struct PlantSide {
+    rec: Record,
+    delta1_offset_m2: f64,
+}
+
+/// The plant side of the tick's record (see [`PlantSide`]).
+fn plant_record(plant: &SitlPlant, t_s: f64, s: &Scenario, truth: &TrueBarrier) -> PlantSide {
+    let mut rec = plant.record(t_s);
+    rec.true_min_h_minus_delta_m2 = truth.margin(&plant.true_chain(), &s.obstacles);
+    let p = Vector3::from(rec.pos_ned_m);
+    let (nearest, dist, surf, off) = crate::closed_loop::nearest_obstacle(&s.obstacles, &p);
+    rec.nearest_obstacle = nearest;
+    rec.obstacle_distance_m = dist;
+    rec.surface_distance_m = surf;
+    PlantSide {
+        rec,
+        delta1_offset_m2: off,
+    }
+}
+
+/// The tick's record: the plant side with the firmware's diagnostics and the motors it
+/// commanded.
+fn with_diagnostics(
+    side: PlantSide,
     plant: &SitlPlant,
-    t_s: f64,
-    s: &Scenario,
-    truth: &TrueBarrier,
     d: &TickDiagnostics,
     controls: &[f32; 16],
 ) -> Record {
-    let mut rec = plant.record(t_s);
-    rec.true_min_h_minus_delta_m2 = truth.margin(&plant.true_chain(), &s.obstacles);
+    let mut rec = side.rec;
     rec.governor_scale = f64::from(d.governor_scale);
     rec.governor_flags = d.governor_flags;
     rec.reference_time_s = f64::from(d.reference_time_s);
@@ -363,11 +408,6 @@ fn record_from(
         rec.turn_rate_rad_s = f64::from(d.turn_rate_cmd_rad_s);
     }
     rec.min_h_minus_delta_m2 = f64::from(d.min_h_minus_delta_m2);
-    let p = Vector3::from(rec.pos_ned_m);
-    let (nearest, dist, surf, off) = crate::closed_loop::nearest_obstacle(&s.obstacles, &p);
-    rec.nearest_obstacle = nearest;
-    rec.obstacle_distance_m = dist;
-    rec.surface_distance_m = surf;
-    rec.min_h_minus_delta1_m2 = rec.min_h_minus_delta_m2 + off;
+    rec.min_h_minus_delta1_m2 = rec.min_h_minus_delta_m2 + side.delta1_offset_m2;
     rec
 }
