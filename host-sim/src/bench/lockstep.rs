@@ -418,7 +418,7 @@ fn report(
     }
 
     goals(md, rate(Transport::Iceoryx2), ice_over_udp, inproc_over_ice);
-    time_budget(md, outcomes);
+    time_budget(md, outcomes, ctx.quick());
     ratio_gap(md, outcomes);
     changes(md);
     allocs::markdown(md, allocs);
@@ -551,22 +551,28 @@ fn ratio_gap(md: &mut String, outcomes: &[(Transport, Outcome)]) {
 }
 
 /// Where a tick's time goes, per transport, from the best run's figures.
-fn time_budget(md: &mut String, outcomes: &[(Transport, Outcome)]) {
+fn time_budget(md: &mut String, outcomes: &[(Transport, Outcome)], quick: bool) {
     let _ = writeln!(
         md,
         "Where a tick's time goes (best run; means, so that the parts add up). The simulator's \
          own work is the tick's wall time less its round trip. The round trip is the firmware's \
          tick compute (its own clock), the bare link both ways ({} bytes out, {} back: a \
          tick's batches on average, between two threads pinned apart, no MAVLink; {} round \
-         trips, {} in a full run, serial a fifth), and the rest: the firmware's lockstep cycle around its tick (receiving, \
-         parsing and handling the frames, encoding the replies) and the simulator's decoding \
-         of the answer.\n\n\
+         trips per transport, serial a fifth), and the rest: the firmware's lockstep cycle \
+         around its tick (receiving, parsing and handling the frames, encoding the replies) \
+         and the simulator's decoding of the answer.\n\n\
          | transport | µs per tick | simulator's own work | round trip | firmware tick compute \
          | bare link round trip | the rest |\n|---|---:|---:|---:|---:|---:|---:|",
         raw::PING_BYTES,
         raw::REPLY_BYTES,
-        fmt(Some(LINK_ROUND_TRIPS.0 as f64), 0),
-        fmt(Some(LINK_ROUND_TRIPS.1 as f64), 0),
+        fmt(
+            Some(if quick {
+                LINK_ROUND_TRIPS.0
+            } else {
+                LINK_ROUND_TRIPS.1
+            } as f64),
+            0
+        ),
     );
     let mut lost_in_noise = false;
     for (t, o) in outcomes {
