@@ -13,6 +13,7 @@ use std::time::{Duration, Instant};
 
 use cbfly_link::messages::Heartbeat;
 use cbfly_link::FrameParser;
+use cbfly_sim::bench::lockstep::pty::PtyPair;
 
 const SIM: &str = env!("CARGO_BIN_EXE_cbfly-sim");
 
@@ -201,51 +202,12 @@ fn a_fast_line_through_obstacles_is_safe_through_the_firmware() {
     }
 }
 
-/// A socat PTY pair (the serial transport's test line), killed when dropped.
-struct PtyPair {
-    child: Child,
-    sim: PathBuf,
-    firmware: PathBuf,
-}
-
-impl PtyPair {
-    fn start(tag: &str) -> PtyPair {
-        let dir = out_dir(tag);
-        std::fs::create_dir_all(&dir).unwrap();
-        let (sim, firmware) = (dir.join("ttySim"), dir.join("ttyFw"));
-        let pty = |p: &Path| format!("pty,raw,echo=0,link={}", p.display());
-        let child = Command::new("socat")
-            .args([pty(&sim), pty(&firmware)])
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("socat runs (the serial tests need it: apt-get install socat)");
-        let t = Instant::now();
-        while !(sim.exists() && firmware.exists()) {
-            assert!(t.elapsed() < Duration::from_secs(30), "socat made no PTYs");
-            std::thread::sleep(Duration::from_millis(5));
-        }
-        PtyPair {
-            child,
-            sim,
-            firmware,
-        }
-    }
-}
-
-impl Drop for PtyPair {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
 /// Over a serial line (a socat PTY pair: a byte stream, not datagrams) the firmware flies
 /// Example 4 exactly as over iceoryx2: the same bytes in trajectory.csv.
 #[test]
 fn example4_over_serial_is_byte_identical_to_iceoryx2() {
-    let pty = PtyPair::start("ex4-serial-pty");
+    let pty = PtyPair::start(&out_dir("ex4-serial-pty"))
+        .expect("socat runs (the serial tests need it: apt-get install socat)");
     let (ser, s_ser) = run_ok(
         "example4-quadrotor-dfl.toml",
         &format!("serial:{}", pty.sim.display()),
