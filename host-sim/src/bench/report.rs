@@ -124,8 +124,11 @@ fn page_markdown(
          not be measured). Benchmarks measure speed; no test asserts a time. Times are this \
          machine's and noisy; the instruction counts (callgrind) are the repeatable figures.\n"
     );
-    let _ = writeln!(md, "```sh\ncargo run --release -p cbfly-sim -- bench            # this page, {}\ncargo run --release -p cbfly-sim -- bench --quick    # the same in under a minute, shorter runs (out/bench only)\n```\n",
-        if options.quick { "full runs" } else { "as below" });
+    let _ = writeln!(
+        md,
+        "```sh\n./scripts/bench            # this page: cargo run --release -p cbfly-sim --features osqp -- bench\n\
+         ./scripts/bench --quick    # every section in under a minute, shorter runs (out/bench only)\n```\n"
+    );
     let _ = writeln!(md, "| | |\n|---|---|");
     let _ = writeln!(
         md,
@@ -169,22 +172,8 @@ fn page_markdown(
         m.profile
     );
 
-    let _ = writeln!(md, "## The figures by name\n\n| name | value |\n|---|--:|");
-    for (k, v) in figures(outcomes) {
-        let _ = writeln!(
-            md,
-            "| `{k}` | {} |",
-            super::stats::fmt(
-                v,
-                if v.is_some_and(|v| v.abs() >= 100.0) {
-                    0
-                } else {
-                    3
-                }
-            )
-        );
-    }
-    md.push('\n');
+    let figs = figures(outcomes);
+    goals_table(&mut md, &figs);
     for o in outcomes {
         let _ = writeln!(md, "## {}\n", o.title);
         match &o.result {
@@ -207,7 +196,125 @@ fn page_markdown(
             }
         }
     }
+    let _ = writeln!(md, "## Every figure by name\n\n| name | value |\n|---|--:|");
+    for (k, v) in &figs {
+        let decimals = if v.is_some_and(|v| v.abs() >= 100.0) {
+            0
+        } else {
+            3
+        };
+        let _ = writeln!(md, "| `{k}` | {} |", super::stats::fmt(*v, decimals));
+    }
     md
+}
+
+/// The goals the benchmarks are held to: (what, figure, target, at most (true) or at least).
+const GOALS: &[(&str, &str, f64, bool)] = &[
+    (
+        "one firmware tick, DFL quadrotor, 8 obstacles, median [ns]",
+        "tick_ns_median_8",
+        250.0,
+        true,
+    ),
+    (
+        "the control step alone (reference, law, filter, mixer), median [ns]",
+        "control_step_ns_median_8",
+        150.0,
+        true,
+    ),
+    (
+        "real-time wake-up p99 against cyclictest's, 1 kHz [ratio]",
+        "rt_wakeup_p99_ratio_1khz",
+        2.0,
+        true,
+    ),
+    (
+        "real-time wake-up p99 against cyclictest's, 4 kHz [ratio]",
+        "rt_wakeup_p99_ratio_4khz",
+        2.0,
+        true,
+    ),
+    (
+        "deadline misses caused by compute, 1 kHz",
+        "rt_misses_compute_1khz",
+        0.0,
+        true,
+    ),
+    (
+        "deadline misses caused by compute, 4 kHz",
+        "rt_misses_compute_4khz",
+        0.0,
+        true,
+    ),
+    (
+        "deadline misses caused by compute, 1 kHz, --rt",
+        "rt_misses_compute_1khz_rt",
+        0.0,
+        true,
+    ),
+    (
+        "deadline misses caused by compute, 4 kHz, --rt",
+        "rt_misses_compute_4khz_rt",
+        0.0,
+        true,
+    ),
+    (
+        "lockstep over iceoryx2 [ticks/s]",
+        "lockstep_ticks_per_s_iceoryx2",
+        100_000.0,
+        false,
+    ),
+    (
+        "lockstep, iceoryx2 against UDP [ratio]",
+        "lockstep_ratio_iceoryx2_over_udp",
+        3.0,
+        false,
+    ),
+    (
+        "lockstep, in process against iceoryx2 [ratio]",
+        "lockstep_ratio_inproc_over_iceoryx2",
+        1.0,
+        false,
+    ),
+    (
+        "heap allocations per iceoryx2 send",
+        "iceoryx2_allocs_per_send",
+        0.0,
+        true,
+    ),
+];
+
+/// The goals, each with its measured figure and whether it is met (the sections explain).
+fn goals_table(md: &mut String, figs: &BTreeMap<String, Option<f64>>) {
+    let _ = writeln!(
+        md,
+        "## Goals\n\nThe targets these benchmarks were set, against this run; each section below \
+         says how it is measured and, where a goal is missed, by how much and where the time \
+         goes.\n\n| goal | target | measured | |\n|---|--:|--:|---|"
+    );
+    for (what, name, target, at_most) in GOALS {
+        let v = figs.get(*name).copied().flatten();
+        let decimals =
+            if v.is_some_and(|v| v.abs() >= 100.0) || target.fract() == 0.0 && *target >= 100.0 {
+                0
+            } else {
+                2
+            };
+        let verdict = match v {
+            None => "not measured".to_string(),
+            Some(v) if (*at_most && v <= *target) || (!*at_most && v >= *target) => "met".into(),
+            Some(v) if *target != 0.0 => format!("missed ({:.2}× the target)", v / target),
+            Some(v) => format!("missed by {v}"),
+        };
+        let _ = writeln!(
+            md,
+            "| {what} (`{name}`) | {} {} | {} | {verdict} |",
+            if *at_most { "≤" } else { "≥" },
+            super::stats::fmt(Some(*target), if target.fract() == 0.0 { 0 } else { 2 }),
+            super::stats::fmt(v, decimals)
+        );
+    }
+    md.push('\n');
 }
 
 fn chart_title(c: &super::Chart) -> &str {
@@ -215,5 +322,32 @@ fn chart_title(c: &super::Chart) -> &str {
         super::Chart::Bars { title, .. }
         | super::Chart::Histogram { title, .. }
         | super::Chart::Lines { title, .. } => title,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn goals_say_met_missed_or_not_measured() {
+        let mut figs = BTreeMap::new();
+        figs.insert("tick_ns_median_8".to_string(), Some(500.0));
+        figs.insert("lockstep_ticks_per_s_iceoryx2".to_string(), Some(150_000.0));
+        figs.insert("rt_misses_compute_1khz".to_string(), Some(0.0));
+        figs.insert("rt_misses_compute_4khz".to_string(), Some(2.0));
+        let mut md = String::new();
+        goals_table(&mut md, &figs);
+        let row = |name: &str| {
+            md.lines()
+                .find(|l| l.contains(&format!("(`{name}`)")))
+                .unwrap_or_else(|| panic!("no row for {name}"))
+                .to_string()
+        };
+        assert!(row("tick_ns_median_8").ends_with("missed (2.00× the target) |"));
+        assert!(row("lockstep_ticks_per_s_iceoryx2").ends_with("| met |"));
+        assert!(row("rt_misses_compute_1khz").ends_with("| met |"));
+        assert!(row("rt_misses_compute_4khz").ends_with("missed by 2 |"));
+        assert!(row("control_step_ns_median_8").ends_with("| not measured |"));
     }
 }
