@@ -743,6 +743,12 @@ fn report(
             .zip(&x.stages)
             .filter_map(|(s, v)| v.median.map(|m| (*s, m)))
             .collect();
+        let sum: f64 = parts.iter().map(|p| p.1).sum();
+        let link: f64 = parts
+            .iter()
+            .filter(|p| matches!(p.0, Stage::Decode | Stage::Encode))
+            .map(|p| p.1)
+            .sum();
         parts.sort_by(|a, b| b.1.total_cmp(&a.1));
         md.push_str(&format!(
             "\nWhere the time goes with 8 obstacles (stage medians, largest first): {}.\n",
@@ -752,6 +758,19 @@ fn report(
                 .collect::<Vec<_>>()
                 .join(", ")
         ));
+        if sum > 0.0 {
+            md.push_str(&format!(
+                "The link is most of it: decode and encode are {:.0} % of the stage medians' sum. \
+                 Every cycle the firmware parses about {} bytes of MAVLink frames (ODOMETRY, one \
+                 OBSTACLE_DISTANCE_3D per obstacle, HIL_STATE_QUATERNION, HIL_SENSOR), each byte \
+                 through the CRC, and decodes the ones it uses; it encodes the diagnostics \
+                 (DEBUG_FLOAT_ARRAY) and HIL_ACTUATOR_CONTROLS. The tick's goal of 250 ns leaves \
+                 no room for that: the control step alone is {} ns.\n",
+                100.0 * link / sum,
+                fmt(summarize(&x.samples.bytes_in).mean, 0),
+                fmt(x.control.median, 0),
+            ));
+        }
     }
     if let Some(x) = d8.filter(|x| !x.top_functions.is_empty()) {
         md.push_str(
