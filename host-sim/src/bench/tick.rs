@@ -5,7 +5,8 @@
 //! way.
 //!
 //! Method. A scenario is flown once over `--transport inproc`; its `flight.tlog` holds every
-//! frame the simulator sent. Those frames are replayed into a fresh [`Autopilot`] exactly as
+//! frame the simulator sent. Those frames are replayed into a fresh [`Autopilot`] (booted with
+//! the parameters the simulator uploads, see [`boot_params`]) exactly as
 //! the executive feeds it (parser → `handle` on the simulator link → `tick` on each
 //! HIL_SENSOR), one *cycle* per HIL_SENSOR. The firmware is deterministic, so the replay
 //! flies the same flight: the filter engages where it did. Only steady cycles are kept: the
@@ -31,10 +32,11 @@ use std::process::Command;
 use std::time::Instant;
 
 use cbfly_core::probe::{NoProbe, Stage, StageProbe};
-use cbfly_link::messages::HilSensor;
+use cbfly_link::messages::{HilSensor, ParamSet};
 use cbfly_link::{FrameParser, Message};
 use cbfly_runtime::autopilot::Autopilot;
 use cbfly_runtime::outbox::Outbox;
+use cbfly_runtime::params::Params;
 use cbfly_runtime::streams::LinkKind;
 use serde_json::json;
 
@@ -116,6 +118,27 @@ pub fn cycles_from_tlog(tlog: &Path) -> Result<Vec<Cycle>, String> {
     Ok(cycles)
 }
 
+/// The parameters the simulator set (PARAM_SET, the last value of each), for booting the
+/// replayed autopilot with them: as a vehicle boots with its stored parameters, it then
+/// certifies its configuration once instead of at every set of the upload (whose values it
+/// then already holds), which keeps the uncounted set-up short under callgrind. The flight is
+/// the same: the same parameters are in force when it starts.
+fn boot_params(cycles: &[Cycle]) -> Vec<(usize, f32)> {
+    let mut set: Vec<(usize, f32)> = Vec::new();
+    let mut parser = FrameParser::new();
+    for c in cycles {
+        parser.push(&c.bytes, |f| {
+            if let Some(m) = f.decode::<ParamSet>() {
+                if let Some(i) = Params::index_of(&m.param_id) {
+                    set.retain(|(j, _)| *j != i);
+                    set.push((i, m.param_value));
+                }
+            }
+        });
+    }
+    set
+}
+
 /// A probe that reads the monotonic clock at every mark.
 #[derive(Debug)]
 pub struct TimingProbe {
@@ -183,9 +206,15 @@ struct Replay {
 }
 
 impl Replay {
-    fn new() -> Self {
+    /// A fresh autopilot booted with `boot` (see [`boot_params`]); with the defaults if that
+    /// configuration is refused, so that the replay still flies what was recorded.
+    fn new(boot: &[(usize, f32)]) -> Self {
+        let mut autopilot = Autopilot::new();
+        if autopilot.set_params_at_startup(boot).is_err() {
+            autopilot = Autopilot::new();
+        }
         Self {
-            autopilot: Autopilot::new(),
+            autopilot,
             parser: FrameParser::new(),
             out: Outbox::default(),
         }
@@ -248,9 +277,10 @@ struct Samples {
 
 fn measure(cycles: &[Cycle], passes: usize, clock_ns: f64) -> Samples {
     let mut s = Samples::default();
+    let boot = boot_params(cycles);
     for pass in 0..passes {
         // By stage.
-        let mut r = Replay::new();
+        let mut r = Replay::new(&boot);
         let mut probe = TimingProbe::default();
         let mut was_flying = false;
         for c in cycles {
@@ -275,7 +305,7 @@ fn measure(cycles: &[Cycle], passes: usize, clock_ns: f64) -> Samples {
             }
         }
         // In total, unprobed.
-        let mut r = Replay::new();
+        let mut r = Replay::new(&boot);
         let mut was_flying = false;
         for c in cycles {
             let t0 = Instant::now();
@@ -385,8 +415,9 @@ fn record(exe: &Path, scenario: &Path, dir: &Path) -> Result<PathBuf, String> {
 /// cycles.
 pub fn callgrind_child(tlog: &Path) -> Result<usize, String> {
     let cycles = cycles_from_tlog(tlog)?;
+    let boot = boot_params(&cycles);
     // Which cycles the controller runs in (a first, uncounted pass).
-    let mut r = Replay::new();
+    let mut r = Replay::new(&boot);
     let mut was_flying = false;
     let flying: Vec<bool> = cycles
         .iter()
@@ -396,7 +427,7 @@ pub fn callgrind_child(tlog: &Path) -> Result<usize, String> {
             f && std::mem::replace(&mut was_flying, f)
         })
         .collect();
-    let mut r = Replay::new();
+    let mut r = Replay::new(&boot);
     let mut kept = 0;
     for (c, &f) in cycles.iter().zip(&flying) {
         if f {
@@ -659,7 +690,8 @@ fn report(
     md.push_str(&format!(
         "The firmware's own work per lockstep cycle, with no transport in the way: the \
          simulator's frames of a recorded flight (`--transport inproc`, the first {duration_s:.0} s \
-         of each scenario) are replayed into a fresh autopilot exactly as the executive feeds it, \
+         of each scenario) are replayed into a fresh autopilot (booted with the parameters the \
+         simulator uploads, as a vehicle boots with its stored ones) exactly as the executive feeds it, \
          one cycle per HIL_SENSOR: decode and handle the frames, then the tick (commander, \
          reference, law, filter, mixer, monitor, encode). Only steady cycles count: the \
          controller ran in that cycle and the one before (the set-up and the one cycle that \
