@@ -15,30 +15,29 @@
 /// Nanoseconds per second.
 const NS_PER_S: u64 = 1_000_000_000;
 
-/// Now on `CLOCK_MONOTONIC` \[ns\] (the clock [`std::time::Instant`] reads on Linux).
+/// Now on `clock` \[ns\].
 #[allow(unsafe_code)]
-pub fn monotonic_ns() -> u64 {
+fn read_clock_ns(clock: libc::clockid_t) -> u64 {
     let mut ts = libc::timespec {
         tv_sec: 0,
         tv_nsec: 0,
     };
-    // SAFETY: `ts` is a valid, writable timespec for the call's duration; CLOCK_MONOTONIC
-    // always exists on Linux, so the call cannot fail (and if it did, `ts` stays zero).
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    // SAFETY: `ts` is a valid, writable timespec for the call's duration; the clocks read
+    // here (CLOCK_MONOTONIC, the calling thread's CPU clock) always exist on Linux, so the
+    // call cannot fail (and if it did, `ts` stays zero).
+    unsafe { libc::clock_gettime(clock, &mut ts) };
     ts.tv_sec as u64 * NS_PER_S + ts.tv_nsec as u64
+}
+
+/// Now on `CLOCK_MONOTONIC` \[ns\] (the clock [`std::time::Instant`] reads on Linux).
+pub fn monotonic_ns() -> u64 {
+    read_clock_ns(libc::CLOCK_MONOTONIC)
 }
 
 /// CPU time this thread has used \[ns\] (`CLOCK_THREAD_CPUTIME_ID`: not advanced while the
 /// thread waits or is preempted, unlike [`monotonic_ns`]).
-#[allow(unsafe_code)]
 pub fn thread_cpu_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: as in `monotonic_ns`; the calling thread's CPU clock always exists.
-    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    ts.tv_sec as u64 * NS_PER_S + ts.tv_nsec as u64
+    read_clock_ns(libc::CLOCK_THREAD_CPUTIME_ID)
 }
 
 /// How a [`sleep_until_ns`] ended.
