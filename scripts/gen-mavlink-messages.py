@@ -33,6 +33,8 @@ MESSAGES = [
     # The client links (docs/interop.md).
     "GPS_RAW_INT", "ALTITUDE", "VFR_HUD", "NAMED_VALUE_FLOAT", "SET_MODE", "MESSAGE_INTERVAL",
     "MISSION_REQUEST", "MISSION_ITEM",
+    # MAVLink 2 signing (docs/reliability.md §3).
+    "SETUP_SIGNING",
 ]
 
 # The protocol's enums the firmware uses, written to firmware/link/src/consts.rs by

@@ -11,6 +11,9 @@
 //! whole frames, so [`FrameParser::end_of_datagram`] drops an incomplete tail at once instead
 //! of letting it swallow the next datagram's frames; a byte stream calls
 //! [`FrameParser::flush_stale`] when the line has been idle.
+//!
+//! A [`Frame`] keeps what checking a MAVLink 2 signature needs (the flags, the CRC and the
+//! 13-byte trailer); [`crate::signing`] checks it.
 
 use crate::codec::{PayloadReader, PayloadWriter, MAX_PAYLOAD_LEN};
 use crate::crc::Crc16;
@@ -53,9 +56,16 @@ pub struct Frame {
     pub header: Header,
     /// Message id.
     pub message_id: u32,
-    /// Whether it carried a signature (not verified here).
+    /// Whether it carried a signature (not verified here; see [`crate::signing::Verifier`]).
     pub signed: bool,
+    /// The header's `incompat_flags` (0 for MAVLink 1).
+    pub incompat_flags: u8,
+    /// The header's `compat_flags` (0 for MAVLink 1).
+    pub compat_flags: u8,
     len: u8,
+    crc: [u8; 2],
+    /// The signature trailer as received (zeros when unsigned).
+    trailer: [u8; SIGNATURE_LEN],
     payload: [u8; MAX_PAYLOAD_LEN],
 }
 
@@ -63,6 +73,35 @@ impl Frame {
     /// The payload as sent (possibly truncated).
     pub fn payload(&self) -> &[u8] {
         &self.payload[..self.len as usize]
+    }
+
+    /// The MAVLink 2 header as it arrived (STX through the 3 message-id bytes), which the
+    /// signature covers.
+    pub fn header_bytes(&self) -> [u8; HEADER_LEN_V2] {
+        let id = self.message_id.to_le_bytes();
+        [
+            STX_V2,
+            self.len,
+            self.incompat_flags,
+            self.compat_flags,
+            self.header.sequence,
+            self.header.system_id,
+            self.header.component_id,
+            id[0],
+            id[1],
+            id[2],
+        ]
+    }
+
+    /// The CRC as received (little-endian), which the signature covers.
+    pub fn crc_bytes(&self) -> [u8; 2] {
+        self.crc
+    }
+
+    /// The signature trailer of a signed MAVLink 2 frame.
+    pub fn trailer(&self) -> Option<crate::signing::Trailer> {
+        self.signed
+            .then(|| crate::signing::Trailer::from_bytes(&self.trailer))
     }
 
     /// The frame's bytes as a MAVLink 2 frame (unsigned), e.g. for a telemetry log; returns
@@ -73,7 +112,7 @@ impl Frame {
         out[0] = STX_V2;
         out[1] = self.len;
         out[2] = 0;
-        out[3] = 0;
+        out[3] = self.compat_flags;
         out[4] = self.header.sequence;
         out[5] = self.header.system_id;
         out[6] = self.header.component_id;
@@ -314,16 +353,17 @@ fn scan(b: &[u8], stats: &mut LinkStats) -> Scan {
         return Scan::NeedMore;
     }
     let payload_len = b[1] as usize;
-    let (incompat, seq, sys, comp, msgid) = if v2 {
+    let (incompat, compat, seq, sys, comp, msgid) = if v2 {
         (
             b[2],
+            b[3],
             b[4],
             b[5],
             b[6],
             u32::from_le_bytes([b[7], b[8], b[9], 0]),
         )
     } else {
-        (0, b[2], b[3], b[4], b[5] as u32)
+        (0, 0, b[2], b[3], b[4], b[5] as u32)
     };
     if incompat & !INCOMPAT_SIGNED != 0 {
         stats.bad_headers = stats.bad_headers.saturating_add(1);
@@ -349,6 +389,10 @@ fn scan(b: &[u8], stats: &mut LinkStats) -> Scan {
     }
     let mut payload = [0u8; MAX_PAYLOAD_LEN];
     payload[..payload_len].copy_from_slice(&b[header_len..crc_at]);
+    let mut trailer = [0u8; SIGNATURE_LEN];
+    if signed {
+        trailer.copy_from_slice(&b[crc_at + 2..total]);
+    }
     Scan::Frame(
         Frame {
             version: if v2 { 2 } else { 1 },
@@ -359,7 +403,11 @@ fn scan(b: &[u8], stats: &mut LinkStats) -> Scan {
             },
             message_id: msgid,
             signed,
+            incompat_flags: incompat,
+            compat_flags: compat,
             len: payload_len as u8,
+            crc: [b[crc_at], b[crc_at + 1]],
+            trailer,
             payload,
         },
         total,

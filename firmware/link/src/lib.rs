@@ -7,6 +7,8 @@
 //! - [`messages`]: the messages the firmware and the simulator exchange, generated from the
 //!   MAVLink definitions (common and ardupilotmega dialects) by
 //!   `scripts/gen-mavlink-messages.py`. Only these are decoded, which keeps flash small.
+//! - [`signing`]: MAVLink 2 message signing (SHA-256, no heap, no clock): the key, signing a
+//!   frame in place, and a verifier with a fixed replay table and counters.
 //! - [`transport`] (feature `std`): the byte transports between the simulator and the firmware
 //!   (UDP, iceoryx2 shared memory, serial), behind one small trait.
 #![cfg_attr(not(feature = "std"), no_std)]
@@ -18,6 +20,7 @@ pub mod diag;
 pub mod frame;
 pub mod geo;
 pub mod messages;
+pub mod signing;
 #[cfg(feature = "std")]
 pub mod transport;
 

@@ -2978,6 +2978,57 @@ impl Message for MissionItem {
     }
 }
 
+/// SETUP_SIGNING (#256), 42-byte payload.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SetupSigning {
+    /// `initial_timestamp`.
+    pub initial_timestamp: u64,
+    /// `target_system`.
+    pub target_system: u8,
+    /// `target_component`.
+    pub target_component: u8,
+    /// `secret_key`.
+    pub secret_key: [u8; 32],
+}
+
+impl Default for SetupSigning {
+    fn default() -> Self {
+        Self {
+            initial_timestamp: 0,
+            target_system: 0,
+            target_component: 0,
+            secret_key: [0; 32],
+        }
+    }
+}
+
+impl Message for SetupSigning {
+    const ID: u32 = 256;
+    const NAME: &'static str = "SETUP_SIGNING";
+    const CRC_EXTRA: u8 = 71;
+    const PAYLOAD_LEN: usize = 42;
+
+    fn write_payload(&self, w: &mut PayloadWriter<'_>) {
+        w.u64(self.initial_timestamp);
+        w.u8(self.target_system);
+        w.u8(self.target_component);
+        for v in &self.secret_key {
+            w.u8(*v);
+        }
+    }
+
+    fn read_payload(r: &mut PayloadReader<'_>) -> Self {
+        let mut m = Self::default();
+        m.initial_timestamp = r.u64();
+        m.target_system = r.u8();
+        m.target_component = r.u8();
+        for v in m.secret_key.iter_mut() {
+            *v = r.u8();
+        }
+        m
+    }
+}
+
 /// CRC_EXTRA of a message id this crate knows, `None` for the others.
 pub const fn crc_extra(id: u32) -> Option<u8> {
     match id {
@@ -3025,6 +3076,7 @@ pub const fn crc_extra(id: u32) -> Option<u8> {
         244 => Some(MessageInterval::CRC_EXTRA),
         40 => Some(MissionRequest::CRC_EXTRA),
         39 => Some(MissionItem::CRC_EXTRA),
+        256 => Some(SetupSigning::CRC_EXTRA),
         _ => None,
     }
 }
@@ -3075,6 +3127,7 @@ pub const KNOWN: &[(u32, &str)] = &[
     (244, "MESSAGE_INTERVAL"),
     (40, "MISSION_REQUEST"),
     (39, "MISSION_ITEM"),
+    (256, "SETUP_SIGNING"),
 ];
 
 /// Calls `$m!(Type)` for every message type here (for tests that cover them all).
@@ -3125,5 +3178,6 @@ macro_rules! for_each_message {
         $m!($crate::messages::MessageInterval);
         $m!($crate::messages::MissionRequest);
         $m!($crate::messages::MissionItem);
+        $m!($crate::messages::SetupSigning);
     };
 }
