@@ -51,6 +51,7 @@ use crate::obstacles::{Clearance, Obstacles, FRAME_LOCAL_NED};
 use crate::outbox::{Outbox, SYSTEM_ID};
 use crate::params::{Id, Params};
 use crate::streams::{LinkKind, StreamTable};
+use crate::sim_time::{state_time, tick_time, SampleTime};
 use crate::telemetry::Snapshot;
 
 /// The latest vehicle state and when it came (monotonic clock, for state loss).
@@ -58,6 +59,8 @@ use crate::telemetry::Snapshot;
 pub(crate) struct StateSample {
     pub(crate) body: BodyState,
     pub(crate) received_mono_us: u64,
+    /// The simulator's `time_usec` of the ODOMETRY it came in.
+    pub(crate) time_us: u64,
 }
 
 /// Counters a test or a summary reads.
@@ -75,6 +78,11 @@ pub struct AutopilotStats {
     pub bad_setpoints: u32,
     /// Simulator frames that came on a client link (dropped).
     pub foreign_frames: u32,
+    /// ODOMETRY and HIL_SENSOR frames ignored as stale: a tick time not after the last
+    /// tick's, a state older than the one held ([`crate::sim_time`]).
+    pub stale_states: u32,
+    /// New simulators noticed by their clock going back ([`crate::sim_time`]).
+    pub sim_restarts: u32,
 }
 
 /// The shortest interval between two STATUSTEXTs of one in-flight event kind \[µs\].
@@ -189,6 +197,8 @@ pub const LIFTOFF_M: f32 = 0.3;
 /// How far the reference may be below a vehicle that does not descend before the ground is
 /// taken to hold it \[m\].
 pub const GROUND_LAG_M: f32 = 1.0;
+/// The speed above which the first state after boot is taken as a vehicle in the air \[m/s\].
+pub const AIRBORNE_SPEED_M_S: f32 = 0.5;
 
 impl LandDetector {
     fn on_ground(
@@ -496,20 +506,48 @@ impl Autopilot {
         {
             return false;
         }
-        self.commander.state_loss();
-        self.flight = None;
-        self.guidance = None;
-        self.state = None;
-        self.last_tick_us = None;
-        self.last_diag = None;
-        self.last_reference = None;
-        self.obstacles.clear_sensed();
+        self.forget_simulator();
         self.stats.state_losses += 1;
         self.event(
             severity::ERROR,
             "state lost: motors stopped, waiting for a simulator",
         );
         true
+    }
+
+    /// What the state-loss failsafe and a new simulator share: disarmed in Hold, the
+    /// controller, the state, the tick clock and the sensed spheres dropped (the fence stays).
+    fn forget_simulator(&mut self) {
+        self.commander.state_loss();
+        self.flight = None;
+        self.guidance = None;
+        self.state = None;
+        self.last_tick_us = None;
+        self.tick_due = None;
+        self.last_diag = None;
+        self.last_reference = None;
+        self.obstacles.clear_sensed();
+    }
+
+    /// Checks a simulator frame's `time_usec` verdict ([`crate::sim_time`]): counts a stale
+    /// one, and on a new simulator forgets the old one and says so. Whether to use the frame.
+    fn sim_time_ok(&mut self, verdict: SampleTime) -> bool {
+        match verdict {
+            SampleTime::Fresh => true,
+            SampleTime::Stale => {
+                self.stats.stale_states = self.stats.stale_states.saturating_add(1);
+                false
+            }
+            SampleTime::Restarted => {
+                self.forget_simulator();
+                self.stats.sim_restarts = self.stats.sim_restarts.saturating_add(1);
+                self.event(
+                    severity::CRITICAL,
+                    "simulator restarted (time went back): disarmed",
+                );
+                true
+            }
+        }
     }
 
     /// HEARTBEAT.
@@ -576,8 +614,10 @@ impl Autopilot {
         match frame.message_id {
             Odometry::ID => self.on_odometry(frame, mono_us),
             HilSensor::ID => {
-                if let Some(m) = frame.decode::<HilSensor>() {
-                    if m.id == 0 {
+                if let Some(m) = frame.decode::<HilSensor>().filter(|m| m.id == 0) {
+                    let last = self.tick_due.or(self.last_tick_us);
+                    let verdict = tick_time(m.time_usec, last, self.state_loss_us());
+                    if self.sim_time_ok(verdict) {
                         self.tick_due = Some(m.time_usec);
                     }
                 }
@@ -679,8 +719,14 @@ impl Autopilot {
                     .decode::<MissionItemInt>()
                     .filter(|m| for_us(m.target_system))
                 {
+                    self.fence.set_vehicle(self.state.map(|s| s.body.pos_ned_m));
                     if let Some(c) = self.fence.on_item(&m, peer(frame), mono_us, out) {
                         self.set_fence(&c);
+                    }
+                    if let Some(seq) = self.fence.take_refused_inside() {
+                        let mut s: heapless::String<50> = heapless::String::new();
+                        let _ = write!(s, "fence refused: vehicle inside item {seq}");
+                        self.event(severity::ERROR, &s);
                     }
                 }
             }
@@ -742,20 +788,46 @@ impl Autopilot {
         };
         match body_from_odometry(&m) {
             Some(body) => {
+                let held = self.state.map(|s| s.time_us);
+                if !self.sim_time_ok(state_time(m.time_usec, held, self.state_loss_us())) {
+                    return;
+                }
                 if self.state.is_none() {
                     self.prearm_dirty = true;
                     if self.home_ned_m.is_none() {
-                        self.home_ned_m = Some(body.pos_ned_m);
-                        self.land.ground_z_m = body.pos_ned_m.z;
+                        self.first_state(&body);
                     }
                 }
                 self.state = Some(StateSample {
                     body,
                     received_mono_us: mono_us,
+                    time_us: m.time_usec,
                 });
                 self.commander.state_lost = false;
             }
             None => self.stats.bad_states += 1,
+        }
+    }
+
+    /// The first state since boot: home, and the ground the land detector measures from. A
+    /// vehicle that is already in the air (a restarted firmware: more than [`LIFTOFF_M`]
+    /// above the boot home, the local origin, or moving faster than [`AIRBORNE_SPEED_M_S`])
+    /// stays disarmed, counts as in the air until the land detector finds it down, and says
+    /// so; its ground is the local origin's. It may be armed there (a client catching it;
+    /// `cbfly-sim run` arms its scenario's hovering vehicle so), and then flies at once.
+    fn first_state(&mut self, body: &BodyState) {
+        let height_m = -body.pos_ned_m.z;
+        let speed_m_s = body.vel_ned_m_s.norm();
+        if height_m > LIFTOFF_M || speed_m_s > AIRBORNE_SPEED_M_S {
+            self.commander.landed = false;
+            self.on_ground = false;
+            self.land.ground_z_m = 0.0;
+            let mut s: heapless::String<50> = heapless::String::new();
+            let _ = write!(s, "booted in the air ({height_m:.1} m): disarmed");
+            self.event(severity::CRITICAL, &s);
+        } else {
+            self.home_ned_m = Some(body.pos_ned_m);
+            self.land.ground_z_m = body.pos_ned_m.z;
         }
     }
 

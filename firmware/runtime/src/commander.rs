@@ -335,6 +335,12 @@ impl Commander {
             }
         }
         if !self.armed {
+            // Disarmed in the air (a failsafe, a firmware booted there): down once the land
+            // detector says so, and only then may it arm again.
+            if !self.landed && t.on_ground {
+                self.landed = true;
+                return Some(Event::Landed);
+            }
             return None;
         }
         if self.landed && !t.on_ground && self.flying() {
@@ -414,6 +420,21 @@ mod tests {
         assert_eq!(c.disarm(false), Err(CommandError::InAir));
         assert!(c.armed);
         c.disarm(true).unwrap();
+        assert!(!c.armed);
+    }
+
+    #[test]
+    fn disarmed_in_the_air_counts_as_landed_only_once_down() {
+        let mut c = Commander::default();
+        c.state_loss();
+        c.landed = false;
+        let mut t = inputs(0);
+        t.on_ground = false;
+        assert_eq!(c.on_tick(&t), None);
+        assert_eq!(c.landed_state(), 2);
+        t.on_ground = true;
+        assert_eq!(c.on_tick(&t), Some(Event::Landed));
+        assert_eq!(c.landed_state(), 1);
         assert!(!c.armed);
     }
 

@@ -9,7 +9,11 @@
 //! ignored; other fence items (polygons, inclusion circles) are refused with
 //! MAV_MISSION_UNSUPPORTED, since the barrier has no inside-of-region form yet. A bad item ends
 //! the transfer with an error ACK and leaves the fence as it was. An upload that stops
-//! half-way is re-requested every 0.5 s up to 5 times, then dropped. Plain missions (type 0)
+//! half-way is re-requested every 0.5 s up to 5 times, then dropped. An upload whose circles
+//! would hold the vehicle inside one (horizontally closer to its centre than its radius, at
+//! the last state the autopilot gave, [`FenceServer::set_vehicle`]) is refused with
+//! MAV_MISSION_DENIED and the old fence stays: a keep-out cylinder around the vehicle has no
+//! safe side to push it to (docs/reliability.md §4). Plain missions (type 0)
 //! and rally points (type 2) are not supported: their uploads get MAV_MISSION_UNSUPPORTED,
 //! their downloads a count of 0.
 
@@ -54,6 +58,8 @@ pub struct FenceServer {
     frame: LocalFrame,
     items: Vec<MissionItemInt, MAX_OBSTACLES>,
     upload: Option<Upload>,
+    vehicle_ned_m: Option<Vector3<f32>>,
+    refused_inside: Option<u16>,
 }
 
 /// A fence change to apply: the exclusion circles (centre NED, radius m).
@@ -69,7 +75,19 @@ impl FenceServer {
             frame,
             items: Vec::new(),
             upload: None,
+            vehicle_ned_m: None,
+            refused_inside: None,
         }
+    }
+
+    /// The vehicle's position (local NED) uploads are checked against; `None`: not known.
+    pub fn set_vehicle(&mut self, pos_ned_m: Option<Vector3<f32>>) {
+        self.vehicle_ned_m = pos_ned_m;
+    }
+
+    /// The item (seq) of the last upload refused because its circle held the vehicle, once.
+    pub fn take_refused_inside(&mut self) -> Option<u16> {
+        self.refused_inside.take()
     }
 
     /// The stored fence items.
@@ -167,9 +185,36 @@ impl FenceServer {
             return None;
         }
         let up = self.upload.take()?;
+        if let Some(seq) = self.holding_vehicle(&up.items) {
+            self.refused_inside = Some(seq);
+            Self::ack(out, peer, MISSION_TYPE_FENCE, result::DENIED);
+            return None;
+        }
         self.items = up.items;
         Self::ack(out, peer, MISSION_TYPE_FENCE, result::ACCEPTED);
         Some(self.circles())
+    }
+
+    /// The seq of the first exclusion circle of `items` the vehicle is inside, if any.
+    fn holding_vehicle(&self, items: &[MissionItemInt]) -> Option<u16> {
+        let p = self.vehicle_ned_m?;
+        items.iter().find_map(|m| {
+            let (c, r) = self.circle(m)?;
+            ((p.x - c.x).hypot(p.y - c.y) < r).then_some(m.seq)
+        })
+    }
+
+    /// An exclusion circle item's centre (local NED, z = 0) and radius.
+    fn circle(&self, m: &MissionItemInt) -> Option<(Vector3<f32>, f32)> {
+        if m.command != CMD_FENCE_CIRCLE_EXCLUSION {
+            return None;
+        }
+        let ned = self.frame.to_ned(&GeoPoint {
+            lat_deg: e7_to_deg(m.x),
+            lon_deg: e7_to_deg(m.y),
+            alt_m: 0.0,
+        });
+        Some((Vector3::new(ned[0] as f32, ned[1] as f32, 0.0), m.param1))
     }
 
     fn check(&self, m: &MissionItemInt) -> Result<(), u8> {
@@ -201,17 +246,8 @@ impl FenceServer {
     /// The stored exclusion circles in local NED.
     pub fn circles(&self) -> Circles {
         let mut out = Circles::new();
-        for m in self
-            .items
-            .iter()
-            .filter(|m| m.command == CMD_FENCE_CIRCLE_EXCLUSION)
-        {
-            let ned = self.frame.to_ned(&GeoPoint {
-                lat_deg: e7_to_deg(m.x),
-                lon_deg: e7_to_deg(m.y),
-                alt_m: 0.0,
-            });
-            let _ = out.push((Vector3::new(ned[0] as f32, ned[1] as f32, 0.0), m.param1));
+        for c in self.items.iter().filter_map(|m| self.circle(m)) {
+            let _ = out.push(c);
         }
         out
     }
