@@ -13,9 +13,13 @@
 //! loop's thread runs with a timer slack of `--timer-slack-ns` (default 1 ns; Linux's default
 //! for a normal thread is 50 µs, see [`crate::executive::realtime::clock`]).
 //!
+//! `--signing-key FILE` requires MAVLink 2 signing on the client links with the 32-byte key
+//! FILE holds as 64 hexadecimal characters ([`read_signing_key`]; docs/reliability.md §3).
+//!
 //! The firmware runs until SIGTERM or SIGINT, which end it with exit code 0 (after writing
 //! `--latency-out`: the real-time loop's wake-up and compute histograms, its deadline misses
-//! by cause, the timer slack and what `--rt` was granted, as JSON); a transport error ends it
+//! by cause, the timer slack and what `--rt` was granted, as JSON, and printing the signing
+//! counters when `--signing-key` was given); a transport error ends it
 //! with exit code 1, bad usage with 2.
 
 use std::net::SocketAddr;
@@ -24,6 +28,7 @@ use std::process::ExitCode;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 
+use cbfly_link::signing::SecretKey;
 use cbfly_link::transport::{open, ClientSocket, Role, TransportSpec};
 use clap::Parser;
 
@@ -76,6 +81,10 @@ pub struct Args {
     /// Open no client links (only the simulator link).
     #[arg(long)]
     pub no_clients: bool,
+    /// Require MAVLink 2 signing on the client links with the key in FILE (64 hexadecimal
+    /// characters, a 32-byte key); outgoing client frames are signed.
+    #[arg(long, value_name = "FILE")]
+    pub signing_key: Option<PathBuf>,
     /// No start-up messages.
     #[arg(long)]
     pub quiet: bool,
@@ -128,6 +137,38 @@ fn parse_params(args: &Args) -> Result<Vec<(usize, f32)>, String> {
         .collect()
 }
 
+/// Reads a signing key file: 64 hexadecimal characters (surrounding whitespace allowed). The
+/// error names the file and what is wrong with it.
+pub fn read_signing_key(path: &std::path::Path) -> Result<SecretKey, String> {
+    let text = std::fs::read(path)
+        .map_err(|e| format!("--signing-key {}: cannot read it: {e}", path.display()))?;
+    SecretKey::from_hex(&text).map_err(|e| format!("--signing-key {}: {e}", path.display()))
+}
+
+/// One line on the client links' signing: the verifier's and SETUP_SIGNING's counters.
+pub fn signing_line(s: &crate::client_signing::ClientSigning) -> String {
+    let v = s.stats();
+    let u = s.setup_stats();
+    format!(
+        "signing {}: {} signed frames accepted, {} unsigned accepted (allowed ids); refused: {} \
+         unsigned, {} bad signature, {} replayed, {} stale stream, {} replay table full; \
+         SETUP_SIGNING: {} key replaced, {} turned off, {} refused",
+        if s.key().is_some() { "on" } else { "off" },
+        v.accepted_signed,
+        v.accepted_unsigned,
+        v.unsigned_refused,
+        v.bad_signature,
+        v.replayed,
+        v.stale_stream,
+        v.table_full,
+        u.key_replaced,
+        u.turned_off,
+        u.refused_no_key
+            .saturating_add(u.refused_unsigned)
+            .saturating_add(u.refused_invalid)
+    )
+}
+
 /// Runs the firmware with parsed `args`.
 pub fn run(args: &Args) -> ExitCode {
     let timing = if args.realtime {
@@ -147,6 +188,11 @@ pub fn run(args: &Args) -> ExitCode {
             d.name, d.min, d.max
         ));
     }
+    let signing_key = match args.signing_key.as_deref().map(read_signing_key) {
+        None => None,
+        Some(Ok(k)) => Some(k),
+        Some(Err(e)) => return usage(&e),
+    };
     let spec: TransportSpec = match args.sim.parse() {
         Ok(s) => s,
         Err(e) => return usage(&format!("--sim {}: {e}", args.sim)),
@@ -204,6 +250,14 @@ pub fn run(args: &Args) -> ExitCode {
         for c in &clients {
             eprintln!("cbfly-fw: {:?} link {}", c.kind, c.describe());
         }
+        if signing_key.is_some() {
+            eprintln!(
+                "cbfly-fw: MAVLink 2 signing required on the client links (outgoing link ids: \
+                 Api {}, Gcs {})",
+                crate::client_signing::link_id(LinkKind::Api),
+                crate::client_signing::link_id(LinkKind::Gcs)
+            );
+        }
     }
     ap.unix_offset_us = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
@@ -213,6 +267,7 @@ pub fn run(args: &Args) -> ExitCode {
     for c in clients {
         exec.add_client_link(c);
     }
+    exec.set_signing_key(signing_key);
     let stop = Arc::new(AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
         if let Err(e) = signal_hook::flag::register(signal, Arc::clone(&stop)) {
@@ -231,6 +286,9 @@ pub fn run(args: &Args) -> ExitCode {
             ExitCode::from(1)
         }
     };
+    if signing_key.is_some() {
+        eprintln!("cbfly-fw: {}", signing_line(exec.signing()));
+    }
     if timing == Timing::RealTime {
         if !args.quiet {
             eprintln!("cbfly-fw: {}", summary_line(&log));

@@ -20,7 +20,9 @@
 //!
 //! Both modes send HEARTBEAT at 1 Hz (and every 100 ms before the first simulator message, so
 //! a simulator waiting for the handshake sees it quickly), watch for state loss, and drop and
-//! count malformed frames (the parser's [`cbfly_link::LinkStats`]). A datagram transport
+//! count malformed frames (the parser's [`cbfly_link::LinkStats`]). With a signing key
+//! ([`Executive::set_signing_key`]) the client links pass only what [`ClientSigning`] admits
+//! and sign what they send (docs/reliability.md §3); the simulator link stays unsigned. A datagram transport
 //! delivers whole frames, so an incomplete frame at the end of a datagram is dropped at once; on a
 //! byte stream (serial) it is dropped after the line has been idle for 5 ms.
 
@@ -30,7 +32,10 @@ use std::time::{Duration, Instant};
 use cbfly_link::transport::{ClientSocket, Transport, TransportError, MAX_CHUNK};
 use cbfly_link::{FrameParser, LinkStats};
 
+use cbfly_link::signing::{timestamp_from_unix_us, SecretKey};
+
 use crate::autopilot::Autopilot;
+use crate::client_signing::{link_id, ClientSigning};
 use crate::outbox::Outbox;
 use crate::streams::LinkKind;
 
@@ -117,6 +122,7 @@ pub struct Executive {
     buf: Box<[u8; MAX_CHUNK]>,
     clients: Vec<ClientLink>,
     next_client_heartbeat_us: u64,
+    signing: ClientSigning,
 }
 
 impl Executive {
@@ -137,6 +143,7 @@ impl Executive {
             buf: Box::new([0u8; MAX_CHUNK]),
             clients: Vec::new(),
             next_client_heartbeat_us: 0,
+            signing: ClientSigning::default(),
         }
     }
 
@@ -150,6 +157,18 @@ impl Executive {
         &self.clients
     }
 
+    /// Requires MAVLink 2 signing with `key` on the client links (none: everything unsigned,
+    /// as without signing), with a fresh replay table.
+    pub fn set_signing_key(&mut self, key: Option<SecretKey>) {
+        self.signing = ClientSigning::new(key);
+    }
+
+    /// The client links' signing state: the current key, the verifier's and SETUP_SIGNING's
+    /// counters.
+    pub fn signing(&self) -> &ClientSigning {
+        &self.signing
+    }
+
     /// Reads every client datagram waiting, handles it, and answers the client it came from;
     /// then each link's due streams (after a tick) and its new events.
     fn serve_clients(&mut self, ticked: bool) -> Result<(), TransportError> {
@@ -157,19 +176,33 @@ impl Executive {
             return Ok(());
         }
         let now = self.now_us();
+        // The signing clock: the system clock as 10 µs units since 2015 (0 if it reads
+        // before 1970), never behind what was accepted or sent already.
+        let unix_us = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_micros() as u64);
+        let sign_clock = self.signing.observe_time(timestamp_from_unix_us(unix_us));
         let Self {
             autopilot,
             clients,
             buf,
+            signing,
             ..
         } = self;
         for link in clients.iter_mut() {
+            link.out.set_key(signing.key(), link_id(link.kind));
+            link.out.set_clock(sign_clock);
             while let Some((n, from)) = link.socket.recv(buf)? {
                 let ClientLink {
                     kind, parser, out, ..
                 } = link;
-                parser.push(&buf[..n], |f| autopilot.handle(f, *kind, now, out));
-                parser.end_of_datagram(|f| autopilot.handle(f, *kind, now, out));
+                let mut on_frame = |f: &cbfly_link::Frame| {
+                    if signing.admit(f, *kind, out) {
+                        autopilot.handle(f, *kind, now, out);
+                    }
+                };
+                parser.push(&buf[..n], &mut on_frame);
+                parser.end_of_datagram(&mut on_frame);
                 for chunk in link.out.chunks(MAX_CHUNK) {
                     link.socket.send_to(from, chunk)?;
                 }

@@ -7,6 +7,7 @@
 pub mod autopilot;
 #[cfg(feature = "std")]
 pub mod cli;
+pub mod client_signing;
 pub mod commander;
 pub mod commands;
 pub mod events;
@@ -20,6 +21,5 @@ pub mod offboard;
 pub mod outbox;
 pub mod param_protocol;
 pub mod params;
-pub mod sim_time;
 pub mod streams;
 pub mod telemetry;

@@ -2,7 +2,14 @@
 //! sent in one write at the end of the tick (or of a burst of replies). All frames come from
 //! the autopilot's system id 1, component 1 (MAV_COMP_ID_AUTOPILOT1), with a sequence number
 //! per link.
+//!
+//! With a signing key ([`Outbox::set_key`]) every frame is signed as it is queued (MAVLink 2
+//! signing, [`cbfly_link::signing`]) with the outbox's link id and a timestamp that never goes
+//! back: the later of the clock the owner last gave ([`Outbox::set_clock`]) and the previous
+//! frame's timestamp + 1. The outbox reads no clock itself.
 
+use cbfly_link::frame::{HEADER_LEN_V2, INCOMPAT_SIGNED, SIGNATURE_LEN};
+use cbfly_link::signing::{sign_in_place, SecretKey};
 use cbfly_link::{encode, Header, Message, MAX_FRAME_LEN};
 use heapless::Vec;
 
@@ -20,6 +27,12 @@ pub struct Outbox {
     buf: Vec<u8, OUTBOX_BYTES>,
     sequence: u8,
     dropped: u32,
+    key: Option<SecretKey>,
+    link_id: u8,
+    /// The clock as a signing timestamp (10 µs since 2015-01-01 UTC).
+    clock: u64,
+    /// The last signed frame's timestamp.
+    last_timestamp: u64,
 }
 
 impl Outbox {
@@ -31,12 +44,49 @@ impl Outbox {
             component_id: COMPONENT_ID,
             sequence: self.sequence,
         };
-        let n = encode(header, msg, &mut frame);
+        let mut n = encode(header, msg, &mut frame);
+        if let Some(key) = &self.key {
+            let timestamp = self.clock.max(self.last_timestamp.saturating_add(1));
+            match sign_in_place(&mut frame, n, key, self.link_id, timestamp) {
+                Some(signed) => {
+                    n = signed;
+                    self.last_timestamp = timestamp;
+                }
+                // Every message this crate encodes is known, so this does not happen; an
+                // unsigned frame is never sent in its place.
+                None => {
+                    self.dropped = self.dropped.saturating_add(1);
+                    return;
+                }
+            }
+        }
         if self.buf.extend_from_slice(&frame[..n]).is_ok() {
             self.sequence = self.sequence.wrapping_add(1);
         } else {
             self.dropped = self.dropped.saturating_add(1);
         }
+    }
+
+    /// Signs every frame queued from now on with `key` (none: unsigned) on link `link_id`.
+    pub fn set_key(&mut self, key: Option<SecretKey>, link_id: u8) {
+        self.key = key;
+        self.link_id = link_id;
+    }
+
+    /// The signing key, if frames are signed.
+    pub fn key(&self) -> Option<&SecretKey> {
+        self.key.as_ref()
+    }
+
+    /// The clock, as a signing timestamp (10 µs units since 2015-01-01 UTC), for the frames
+    /// queued from now on; a clock behind the last timestamp used is ignored.
+    pub fn set_clock(&mut self, timestamp: u64) {
+        self.clock = timestamp;
+    }
+
+    /// The timestamp of the last frame signed (0: none yet).
+    pub fn last_timestamp(&self) -> u64 {
+        self.last_timestamp
     }
 
     /// The queued bytes.
@@ -54,11 +104,15 @@ impl Outbox {
             if rest.is_empty() {
                 return None;
             }
-            // Every queued frame is an unsigned MAVLink 2 frame: 10 header bytes, the payload
-            // (its length in byte 1), 2 checksum bytes.
+            // Every queued frame is a MAVLink 2 frame: 10 header bytes, the payload (its
+            // length in byte 1), 2 checksum bytes, and the 13-byte signature when signed.
             let mut end = 0;
             while end < rest.len() {
-                let len = 12 + rest[end + 1] as usize;
+                let signed = rest[end + 2] & INCOMPAT_SIGNED != 0;
+                let len = HEADER_LEN_V2
+                    + rest[end + 1] as usize
+                    + 2
+                    + if signed { SIGNATURE_LEN } else { 0 };
                 if end + len > max {
                     break;
                 }
@@ -90,6 +144,7 @@ impl Outbox {
 mod tests {
     use super::*;
     use cbfly_link::messages::ParamValue;
+    use cbfly_link::signing::{Accepted, Verifier};
     use cbfly_link::FrameParser;
 
     #[test]
@@ -118,5 +173,66 @@ mod tests {
         }
         assert_eq!(got, 100);
         assert_eq!(parser.stats().errors(), 0);
+    }
+
+    fn param(i: u16) -> ParamValue {
+        ParamValue {
+            param_value: f32::from(i),
+            param_count: 100,
+            param_index: i,
+            param_id: *b"SOME_PARAMETER_X",
+            param_type: 9,
+        }
+    }
+
+    #[test]
+    fn signed_frames_verify_chunk_on_boundaries_and_never_go_back_in_time() {
+        let key = SecretKey::new([7; 32]);
+        let mut out = Outbox::default();
+        out.set_key(Some(key), 3);
+        out.set_clock(5_000);
+        for i in 0..50 {
+            out.push(&param(i));
+        }
+        // The clock goes back: the timestamps go on increasing.
+        out.set_clock(10);
+        for i in 50..100 {
+            out.push(&param(i));
+        }
+        assert_eq!(out.last_timestamp(), 5_099);
+        let mut parser = FrameParser::new();
+        let mut verifier = Verifier::new();
+        let mut got = 0u16;
+        let mut last = 0;
+        for chunk in out.chunks(2048) {
+            assert!(chunk.len() <= 2048);
+            parser.push(chunk, |f| {
+                assert_eq!(f.decode::<ParamValue>().unwrap().param_index, got);
+                assert_eq!(verifier.check(&key, f), Ok(Accepted::Signed));
+                let t = f.trailer().unwrap();
+                assert_eq!(t.link_id, 3);
+                assert!(t.timestamp > last);
+                last = t.timestamp;
+                got += 1;
+            });
+            // Each chunk holds whole frames: nothing is left over at its end.
+            assert_eq!(parser.pending(), 0);
+        }
+        assert_eq!(got, 100);
+        assert_eq!(parser.stats().errors(), 0);
+        assert_eq!(verifier.stats().accepted_signed, 100);
+    }
+
+    #[test]
+    fn without_a_key_frames_go_unsigned() {
+        let mut out = Outbox::default();
+        out.set_key(Some(SecretKey::new([7; 32])), 3);
+        out.set_key(None, 3);
+        out.push(&param(1));
+        let mut parser = FrameParser::new();
+        let mut signed = None;
+        parser.push(out.bytes(), |f| signed = Some(f.signed));
+        assert_eq!(signed, Some(false));
+        assert_eq!(out.bytes().len(), 12 + 25);
     }
 }
