@@ -21,5 +21,6 @@ pub mod offboard;
 pub mod outbox;
 pub mod param_protocol;
 pub mod params;
+pub mod sim_time;
 pub mod streams;
 pub mod telemetry;
