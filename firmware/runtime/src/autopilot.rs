@@ -83,6 +83,9 @@ pub struct AutopilotStats {
     pub stale_states: u32,
     /// New simulators noticed by their clock going back ([`crate::sim_time`]).
     pub sim_restarts: u32,
+    /// Lockstep simulator pauses (silent for `COM_STATE_LOSS`; see
+    /// [`Autopilot::check_state_loss`]).
+    pub sim_pauses: u32,
 }
 
 /// The shortest interval between two STATUSTEXTs of one in-flight event kind \[µs\].
@@ -253,6 +256,10 @@ pub struct Autopilot {
     pub(crate) home_ned_m: Option<Vector3<f32>>,
     pub(crate) stats: AutopilotStats,
     tick_due: Option<u64>,
+    /// The last tick ran in lockstep (its clock is the simulator's).
+    lockstep: bool,
+    /// Lockstep: the simulator has been silent for COM_STATE_LOSS (a pause, said once).
+    sim_paused: bool,
     flight_events: FlightEvents,
     pub(crate) log: EventLog,
     pub(crate) streams: [StreamTable; 3],
@@ -427,6 +434,8 @@ impl Autopilot {
             home_ned_m: None,
             stats: AutopilotStats::default(),
             tick_due: None,
+            lockstep: false,
+            sim_paused: false,
             flight_events: FlightEvents::default(),
             log: EventLog::default(),
             streams: [
@@ -498,12 +507,26 @@ impl Autopilot {
     }
 
     /// Checks state freshness at monotonic time `now_us`; triggers the failsafe once when the
-    /// state is older than `COM_STATE_LOSS`. Returns whether it triggered now.
+    /// state is older than `COM_STATE_LOSS`. Returns whether it triggered now. In lockstep the
+    /// firmware's clock is the simulator's, and a silent simulator is a paused world (PX4's
+    /// lockstep): nothing moves until it sends again, so the firmware only says so once and
+    /// holds everything; a simulator that comes back with its clock gone back is a new one
+    /// ([`crate::sim_time`]).
     pub fn check_state_loss(&mut self, now_us: u64) -> bool {
         let Some(s) = self.state else { return false };
         if self.commander.state_lost
+            || self.sim_paused
             || now_us.saturating_sub(s.received_mono_us) <= self.state_loss_us()
         {
+            return false;
+        }
+        if self.lockstep {
+            self.sim_paused = true;
+            self.stats.sim_pauses = self.stats.sim_pauses.saturating_add(1);
+            self.event(
+                severity::WARNING,
+                "simulator paused: holding until it resumes",
+            );
             return false;
         }
         self.forget_simulator();
@@ -524,6 +547,7 @@ impl Autopilot {
         self.state = None;
         self.last_tick_us = None;
         self.tick_due = None;
+        self.sim_paused = false;
         self.last_diag = None;
         self.last_reference = None;
         self.obstacles.clear_sensed();
@@ -803,6 +827,10 @@ impl Autopilot {
                     received_mono_us: mono_us,
                     time_us: m.time_usec,
                 });
+                if self.sim_paused {
+                    self.sim_paused = false;
+                    self.event(severity::INFO, "simulator resumed");
+                }
                 self.commander.state_lost = false;
             }
             None => self.stats.bad_states += 1,
@@ -1175,6 +1203,7 @@ impl Autopilot {
             _ => nominal_dt,
         };
         self.last_tick_us = Some(time_us);
+        self.lockstep = lockstep;
         self.stats.ticks = self.stats.ticks.wrapping_add(1);
         let timeout_us = (self.params.get(Id::COM_OBS_TIMEOUT) * 1e6) as u64;
         self.obstacles.expire(time_us, timeout_us);

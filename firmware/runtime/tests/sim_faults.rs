@@ -258,3 +258,59 @@ fn a_fence_circle_around_the_vehicle_is_refused_and_the_old_fence_stays() {
         .expect("the stored item");
     assert_eq!(item.x, ((HOME.0 + 9e-5) * 1e7).round() as i32);
 }
+
+/// A flight armed on tick `t0`; each tick in lockstep when `lockstep`.
+fn armed_at_rest(lockstep: bool) -> Autopilot {
+    let mut ap = Autopilot::new();
+    send(&mut ap, LinkKind::Sim, &odometry(1_000_000, [0.0; 3], 0.0));
+    let mut out = Outbox::default();
+    ap.tick(1_000_000, lockstep, 0, 0, &|| 0.0, &mut out);
+    let t = arm(&mut ap);
+    assert!(t.contains(&"armed".to_string()), "{t:?}");
+    ap
+}
+
+#[test]
+fn a_silent_lockstep_simulator_is_a_pause_not_a_state_loss() {
+    let mut ap = armed_at_rest(true);
+    // Received at monotonic 0; 2 s of wall-clock silence.
+    let mut out = Outbox::default();
+    ap.poll(2_000_000, &mut out);
+    ap.poll(3_000_000, &mut out);
+    ap.drain_events(LinkKind::Sim, &mut out);
+    let t = texts(&out);
+    assert_eq!(
+        t.iter()
+            .filter(|t| *t == "simulator paused: holding until it resumes")
+            .count(),
+        1,
+        "{t:?}"
+    );
+    assert!(ap.commander().armed);
+    assert_eq!(ap.stats().state_losses, 0);
+    assert_eq!(ap.stats().sim_pauses, 1);
+    // It resumes where it stopped.
+    let mut out = send(&mut ap, LinkKind::Sim, &odometry(1_001_000, [0.0; 3], 0.0));
+    ap.drain_events(LinkKind::Sim, &mut out);
+    assert!(texts(&out).contains(&"simulator resumed".to_string()));
+    assert_eq!(tick_on(&mut ap, 1_001_000).0, Some(1_001_000));
+    assert!(ap.commander().armed);
+}
+
+#[test]
+fn a_silent_simulator_in_real_time_is_a_state_loss() {
+    let mut ap = armed_at_rest(false);
+    let mut out = Outbox::default();
+    assert!(!ap.check_state_loss(400_000));
+    assert!(ap.check_state_loss(2_000_000));
+    ap.drain_events(LinkKind::Sim, &mut out);
+    // (The text is cut at STATUSTEXT's 50 characters.)
+    let t = texts(&out);
+    assert!(
+        t.iter()
+            .any(|t| t.starts_with("state lost: motors stopped")),
+        "{t:?}"
+    );
+    assert!(!ap.commander().armed);
+    assert_eq!(ap.stats().sim_pauses, 0);
+}
