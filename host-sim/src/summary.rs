@@ -119,6 +119,8 @@ pub struct FirmwareSummary {
     pub max_compute_us: f64,
     /// Mean tick compute time \[µs\].
     pub mean_compute_us: f64,
+    /// Ticks whose compute time was longer than the control period (the firmware's report).
+    pub compute_overruns: u64,
     /// Frames the firmware dropped on the simulator link.
     pub link_errors: u64,
     /// Frames the simulator dropped from the firmware.

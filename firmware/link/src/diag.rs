@@ -86,9 +86,22 @@ fn b(x: bool) -> f32 {
     }
 }
 
+/// A counter as its low and high 16 bits, each exact as an f32.
+fn halves(n: u32) -> [f32; 2] {
+    [f32::from((n & 0xFFFF) as u16), f32::from((n >> 16) as u16)]
+}
+
+/// The counter whose 16-bit halves are `low` and `high`.
+fn from_halves(low: f32, high: f32) -> u32 {
+    (high as u32) << 16 | (low as u32 & 0xFFFF)
+}
+
 impl TickDiagnostics {
-    /// Packs into a DEBUG_FLOAT_ARRAY stamped `time_usec`. Integer counters are carried as
-    /// floats (exact below 2²⁴).
+    /// Packs into a DEBUG_FLOAT_ARRAY stamped `time_usec`. The counters that grow without
+    /// bound (ticks, deadline misses, link errors) travel as two 16-bit halves, each an f32
+    /// integer below 2¹⁶ and so exact: a single f32 would stop counting at 2²⁴ ticks, 4.7 h
+    /// at 1 kHz. The small integers (flags, mode, obstacle count and index) travel as one f32
+    /// each.
     pub fn to_message(&self, time_usec: u64) -> DebugFloatArray {
         let mut d = [0.0f32; 58];
         d[0..3].copy_from_slice(&self.command_ned);
@@ -110,12 +123,12 @@ impl TickDiagnostics {
         d[22] = self.speed_cmd_m_s;
         d[23] = self.turn_rate_cmd_rad_s;
         d[24] = self.compute_us;
-        d[25] = self.deadline_misses as f32;
-        d[26] = self.ticks as f32;
+        [d[25], d[38]] = halves(self.deadline_misses);
+        [d[26], d[39]] = halves(self.ticks);
         d[27] = self.obstacles as f32;
         d[28] = self.active_obstacle as f32;
         d[29] = self.mode as f32;
-        d[30] = self.link_errors as f32;
+        [d[30], d[40]] = halves(self.link_errors);
         d[31] = self.governor_scale;
         d[32] = f32::from(self.governor_flags);
         d[33] = self.reference_time_s;
@@ -156,12 +169,12 @@ impl TickDiagnostics {
             speed_cmd_m_s: d[22],
             turn_rate_cmd_rad_s: d[23],
             compute_us: d[24],
-            deadline_misses: d[25] as u32,
-            ticks: d[26] as u32,
+            deadline_misses: from_halves(d[25], d[38]),
+            ticks: from_halves(d[26], d[39]),
             obstacles: d[27] as u32,
             active_obstacle: d[28] as i32,
             mode: d[29] as u32,
-            link_errors: d[30] as u32,
+            link_errors: from_halves(d[30], d[40]),
             governor_scale: d[31],
             governor_flags: d[32] as u8,
             reference_time_s: d[33],
@@ -195,6 +208,14 @@ mod tests {
         };
         let m = t.to_message(7);
         assert_eq!(TickDiagnostics::from_message(&m), Some(t));
+        // Counters past 2²⁴ (where an f32 skips integers) come back exact.
+        let big = TickDiagnostics {
+            ticks: 86_400_001,
+            deadline_misses: u32::MAX,
+            link_errors: (1 << 24) + 1,
+            ..t
+        };
+        assert_eq!(TickDiagnostics::from_message(&big.to_message(7)), Some(big));
         let mut other = m;
         other.array_id = 1;
         assert_eq!(TickDiagnostics::from_message(&other), None);

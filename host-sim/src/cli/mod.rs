@@ -234,6 +234,14 @@ pub struct SitlArgs {
     /// Let the firmware print its messages on stderr.
     #[arg(long, short)]
     pub verbose: bool,
+    /// End with exit 1 when the firmware dies or goes silent, instead of starting it again
+    /// (or, external, waiting for it) and going on.
+    #[arg(long)]
+    pub exit_on_firmware_loss: bool,
+    /// Inject a fault into the state messages: duplicate:EVERY, reorder:EVERY or
+    /// delay:EVERY[:PERIODS] (control periods; docs/reliability.md §4).
+    #[arg(long, value_name = "KIND:EVERY[:PERIODS]")]
+    pub state_fault: Option<crate::sitl::faults::StateFault>,
 }
 
 fn positive_seconds(v: &str) -> Result<f64, String> {
@@ -260,6 +268,7 @@ pub fn firmware_summary(r: &FirmwareReport, timing: &str) -> FirmwareSummary {
         deadline_misses: u64::from(r.deadline_misses),
         max_compute_us: r.max_compute_us,
         mean_compute_us: r.mean_compute_us,
+        compute_overruns: u64::from(r.compute_overruns),
         link_errors: u64::from(r.link_errors),
         sim_link_errors: u64::from(r.sim_link_errors),
         sim_late_steps: u64::from(r.sim_late_steps),

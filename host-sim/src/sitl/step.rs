@@ -54,6 +54,8 @@ pub struct FirmwareReport {
     pub max_compute_us: f64,
     /// Mean tick compute time \[µs\].
     pub mean_compute_us: f64,
+    /// Ticks whose compute time the firmware reported as longer than the control period.
+    pub compute_overruns: u32,
     /// Steps that started more than one period late (real time, and `cbfly-sim sitl`'s
     /// pacing).
     pub sim_late_steps: u32,
@@ -278,6 +280,9 @@ impl<'s> Stepper<'s> {
         self.diag = diag.unwrap_or_default();
         self.compute_total_us += f64::from(self.diag.compute_us);
         self.compute_n += 1;
+        if f64::from(self.diag.compute_us) > self.dt_us as f64 {
+            self.report.compute_overruns = self.report.compute_overruns.saturating_add(1);
+        }
         Ok(())
     }
 
@@ -295,6 +300,8 @@ impl<'s> Stepper<'s> {
             armed,
             compute_total_us,
             compute_n,
+            report,
+            dt_us,
             ..
         } = self;
         link.poll(Duration::ZERO, &mut |f| {
@@ -306,6 +313,9 @@ impl<'s> Stepper<'s> {
                 *diag = d;
                 *compute_total_us += f64::from(d.compute_us);
                 *compute_n += 1;
+                if f64::from(d.compute_us) > *dt_us as f64 {
+                    report.compute_overruns = report.compute_overruns.saturating_add(1);
+                }
             }
             if let Some(a) = f.decode::<HilActuatorControls>() {
                 *controls = a.controls;
