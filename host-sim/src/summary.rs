@@ -18,6 +18,9 @@
 //!   `tracking_rmse_clear_m` are taken over those.
 //! - `min_true_barrier_value`: min over time and obstacles of h − δ on the plant's true state
 //!   (the filter's barrier, braking term included): what the safety claims are judged by.
+//! - `min_clearance_margin_m`: min over time and obstacles of the plant's true distance to the
+//!   obstacle's centre (axis for a cylinder) minus its clearance √δ: ≥ 0 when the vehicle
+//!   never came inside the clearance the scenario claims, < 0 by how far it did.
 //! - `governor_slowed_s`, `reference_time_lost_s`: how long the governor ran the reference
 //!   slower than planned, and how far the reference's clock fell behind (t − τ at the end).
 //! - `stall_s`: the longest stretch with the filter active, speed below 0.05 m/s and the
@@ -85,6 +88,8 @@ pub struct Summary {
     /// min over time of h − δ evaluated on the plant's true state (position, velocity, and for
     /// the DFL quadrotor the true acceleration and jerk) \[m²\]: the safety claim's figure.
     pub min_true_barrier_value: f64,
+    /// See the module documentation \[m\].
+    pub min_clearance_margin_m: f64,
     /// The certified approach speed \[m/s\] (docs/math.md §18.2); null when nothing limits it
     /// below the search bound or there are no obstacles.
     pub certified_speed_m_s: Option<f64>,
@@ -196,6 +201,7 @@ impl<'s> Accumulator<'s> {
             wall_time_s: 0.0,
             realtime_factor: 0.0,
             min_true_barrier_value: f64::INFINITY,
+            min_clearance_margin_m: f64::INFINITY,
             certified_speed_m_s: None,
             certified_limit: None,
             governor_slowed_s: 0.0,
@@ -272,6 +278,11 @@ impl<'s> Accumulator<'s> {
             s.saturated_s += dt;
         }
         s.min_true_barrier_value = s.min_true_barrier_value.min(r.true_min_h_minus_delta_m2);
+        let true_pos_ned_m = r.pos_ned_m.into();
+        for o in &scenario.obstacles {
+            let margin_m = o.obstacle.offset(&true_pos_ned_m).norm() - o.obstacle.delta_m2().sqrt();
+            s.min_clearance_margin_m = s.min_clearance_margin_m.min(margin_m);
+        }
         if r.governor_scale < GOVERNOR_FULL_SPEED {
             s.governor_slowed_s += dt;
         }

@@ -81,10 +81,20 @@ fn remark4_checks(scenario: &Scenario, records: &[Record], s: &Summary) {
     );
 }
 
-/// What every example must show.
+/// What every example must show. Safety is judged on the plant's true state: no sample
+/// inside an obstacle's physical radius, none inside its clearance √δ, and h − δ ≥ 0 on the
+/// true state; the filter's own h − δ is checked too, as a property of the controller.
 fn common_checks(s: &Summary) {
     assert_eq!(s.collisions, 0, "{s:#?}");
-    // The certified level δ holds: h − δ ≥ 0 throughout.
+    println!(
+        "{}: true distance − √δ ≥ {:.4} m, true h − δ ≥ {:.4} m²",
+        s.scenario, s.min_clearance_margin_m, s.min_true_barrier_value
+    );
+    // The true distance to every obstacle stays at least its clearance √δ.
+    assert!(s.min_clearance_margin_m >= 0.0, "{s:#?}");
+    // The certified level δ holds on the true state.
+    assert!(s.min_true_barrier_value >= 0.0, "{s:#?}");
+    // And in the filter's own report.
     assert!(s.min_barrier_value >= 0.0, "{s:#?}");
     // The obstacles are in the way: the filter acts for a good part of the run.
     assert!(s.filter_active_s > 1.0, "{s:#?}");
@@ -104,8 +114,6 @@ fn example1_point_mass() {
         s.min_h_minus_delta1_m2
     );
     assert!(s.min_h_minus_delta1_m2 >= -eps, "{s:#?}");
-    // No sample within the clearance √δ.
-    assert!(s.min_obstacle_distance_m > 0.5f64.sqrt(), "{s:#?}");
     // Where the reference is clear the PD law (poles −3.8 and −26 s⁻¹) is back on it.
     assert!(s.tracking_error_clear_max_m < 2e-3, "{s:#?}");
 }
@@ -121,7 +129,6 @@ fn example2_unicycle() {
         s.min_h_minus_delta1_m2
     );
     assert!(s.min_h_minus_delta1_m2 >= -eps, "{s:#?}");
-    assert!(s.min_obstacle_distance_m > 0.5f64.sqrt(), "{s:#?}");
     assert!(s.tracking_error_clear_max_m < 1e-2, "{s:#?}");
     // The robot started at rest, on the DFL's singular point, and got going.
     assert!(records.iter().any(|r| r.speed_m_s > 1.0));
@@ -132,8 +139,8 @@ fn example3_quadrotor_hierarchical() {
     let (scenario, records, s) = run("example3-quadrotor-hierarchical");
     common_checks(&s);
     remark4_checks(&scenario, &records, &s);
-    assert!(s.min_obstacle_distance_m > 0.9f64.sqrt(), "{s:#?}");
-    assert!(s.tracking_error_clear_max_m < 2e-2, "{s:#?}");
+    // Where clear the hierarchical loop is exactly on the helix (measured 2.6e-10 m).
+    assert!(s.tracking_error_clear_max_m < 1e-6, "{s:#?}");
     assert!(records
         .iter()
         .all(|r| r.pos_ned_m.iter().all(|x| x.is_finite())));
@@ -144,7 +151,8 @@ fn example4_quadrotor_dfl() {
     let (scenario, records, s) = run("example4-quadrotor-dfl");
     common_checks(&s);
     remark4_checks(&scenario, &records, &s);
-    assert!(s.tracking_error_clear_max_m < 1e-2, "{s:#?}");
+    // Measured 0.53 mm with the 10 ms motors.
+    assert!(s.tracking_error_clear_max_m < 1e-3, "{s:#?}");
     assert!(records
         .iter()
         .all(|r| r.pos_ned_m.iter().all(|x| x.is_finite())));
@@ -180,10 +188,10 @@ fn example4_with_the_papers_coefficients_is_refused_and_flies_as_the_paper_says(
     assert!(s.min_true_barrier_value >= 0.0, "{s:#?}");
 }
 
-/// The figure: with ideal motors the DFL quadrotor tracks the helix to better than
-/// 1 cm after the transient wherever no obstacle is near.
+/// With ideal motors the DFL quadrotor tracks the helix to better than 1 mm after the
+/// transient wherever no obstacle is near (measured 0.45 mm).
 #[test]
-fn example4_with_ideal_motors_tracks_the_helix_below_one_centimetre() {
+fn example4_with_ideal_motors_tracks_the_helix_below_one_millimetre() {
     let text = std::fs::read_to_string(scenario_path("example4-quadrotor-dfl")).unwrap();
     let line = text
         .lines()
@@ -196,7 +204,7 @@ fn example4_with_ideal_motors_tracks_the_helix_below_one_centimetre() {
         "ideal motors: max error where clear {:.3e} m over {:.1} s (RMS {:.3e} m)",
         s.tracking_error_clear_max_m, s.clear_s, s.tracking_rmse_clear_m
     );
-    assert!(s.tracking_error_clear_max_m < 1e-2, "{s:#?}");
+    assert!(s.tracking_error_clear_max_m < 1e-3, "{s:#?}");
 }
 
 /// The paper's hard switch (b = 0) lets h dip below δ₁ for a step as the filter engages; the

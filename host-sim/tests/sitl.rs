@@ -82,8 +82,9 @@ fn positions(csv: &Path) -> Vec<[f64; 3]> {
 }
 
 /// Every example over iceoryx2, UDP and in process: the same bytes in trajectory.csv, no
-/// collision, and within 1 mm... of the f64 reference loop for the whole run.
-fn example_everywhere(scn: &str, tag: &str) {
+/// collision and never inside an obstacle's clearance √δ (the plant's true state), and the
+/// firmware (f32) within `tolerance_m` of the f64 reference loop for the whole run.
+fn example_everywhere(scn: &str, tag: &str, tolerance_m: f64) {
     let (ice, s_ice) = run_ok(scn, "iceoryx2", &format!("{tag}-iceoryx2"), &[]);
     let (udp, s_udp) = run_ok(scn, "udp:127.0.0.1:0", &format!("{tag}-udp"), &[]);
     let (inp, s_inp) = run_ok(scn, "inproc", &format!("{tag}-inproc"), &[]);
@@ -100,7 +101,14 @@ fn example_everywhere(scn: &str, tag: &str) {
         "{tag}: iceoryx2 and inproc differ"
     );
     for s in [&s_ice, &s_udp, &s_inp, &s_ref] {
+        // Judged on the plant's true state: never inside a physical radius, nor inside an
+        // obstacle's clearance √δ.
         assert_eq!(s["collisions"], 0, "{tag}: {s}");
+        let margin = s["min_clearance_margin_m"].as_f64();
+        assert!(
+            margin.is_some_and(|m| m >= 0.0),
+            "{tag}: true distance − √δ = {margin:?}: {s}"
+        );
         assert!(s["error"].is_null(), "{tag}: {s}");
     }
     assert_eq!(s_ice["ticks"], s_ref["ticks"]);
@@ -121,29 +129,33 @@ fn example_everywhere(scn: &str, tag: &str) {
         .fold(0.0, f64::max);
     eprintln!("{tag}: max |p_firmware − p_reference| = {worst:.3e} m");
     assert!(
-        worst < 0.05,
-        "{tag}: the firmware strays {worst} m from the reference loop"
+        worst < tolerance_m,
+        "{tag}: the firmware strays {worst} m from the reference loop (tolerance {tolerance_m} m)"
     );
 }
 
 #[test]
 fn example1_over_every_transport() {
-    example_everywhere("example1-point-mass.toml", "ex1");
+    // Measured 5–9 µm (f32 against f64).
+    example_everywhere("example1-point-mass.toml", "ex1", 5e-5);
 }
 
 #[test]
 fn example2_over_every_transport() {
-    example_everywhere("example2-unicycle.toml", "ex2");
+    // Measured 5–9 µm (f32 against f64).
+    example_everywhere("example2-unicycle.toml", "ex2", 5e-5);
 }
 
 #[test]
 fn example3_over_every_transport() {
-    example_everywhere("example3-quadrotor-hierarchical.toml", "ex3");
+    // Measured 5–9 µm (f32 against f64).
+    example_everywhere("example3-quadrotor-hierarchical.toml", "ex3", 5e-5);
 }
 
 #[test]
 fn example4_over_every_transport() {
-    example_everywhere("example4-quadrotor-dfl.toml", "ex4");
+    // Measured 3.7 mm: the DFL's chain (thrust, its two integrators, jerk and snap) in f32.
+    example_everywhere("example4-quadrotor-dfl.toml", "ex4", 5e-3);
 }
 
 /// Safe at speed through the firmware (docs/safety.md): a straight line at 8 m/s head-on
@@ -179,6 +191,8 @@ fn a_fast_line_through_obstacles_is_safe_through_the_firmware() {
             assert_eq!(s["collisions"], 0, "{tag}: {s}");
             let h = s["min_true_barrier_value"].as_f64().expect("judged");
             assert!(h >= 0.0, "{tag}: min true h - delta {h}");
+            let margin = s["min_clearance_margin_m"].as_f64().expect("judged");
+            assert!(margin >= 0.0, "{tag}: true distance − √δ = {margin}");
         }
         let (p, q) = (
             positions(&fw.join("trajectory.csv")),
