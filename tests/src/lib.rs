@@ -6,6 +6,9 @@
 //!   nothing.
 //! - [`fields`]: a generated message's fields read back from its `Debug`, and a seeded
 //!   generator, for the codec cross-checks against pymavlink and the `mavlink` crate.
+//! - [`fuzz`]: the fuzz target bodies, run by cargo-fuzz (`tests/fuzz/`) and by the stable
+//!   short pass (`tests/fuzz_short.rs`).
 
 pub mod alloc_counter;
 pub mod fields;
+pub mod fuzz;

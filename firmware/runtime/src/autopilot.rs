@@ -475,6 +475,20 @@ impl Autopilot {
         self.obstacles.table().0.len()
     }
 
+    /// The state a refused message must leave as it was, for the fuzz tests' check (its
+    /// `Debug` form is compared): the parameters, the commander, the stored fence, the
+    /// obstacles, the offboard setpoint and its time, the vehicle state and home.
+    /// (Takes `&mut self` to bring the obstacle table, a cache, up to date first.)
+    #[doc(hidden)]
+    pub fn refusal_digest(&mut self) -> impl core::fmt::Debug + '_ {
+        let _ = self.obstacles.table();
+        (
+            (&self.params, &self.commander, self.fence.items()),
+            (&self.obstacles, &self.offboard, &self.last_setpoint_us),
+            (&self.state, &self.home_ned_m),
+        )
+    }
+
     /// The tick a HIL_SENSOR asked for (lockstep), taken once.
     pub fn take_tick_due(&mut self) -> Option<u64> {
         self.tick_due.take()

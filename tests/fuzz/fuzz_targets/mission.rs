@@ -1,0 +1,3 @@
+//! libFuzzer entry for `cbfly_tests::fuzz::mission` (the body and its invariants live there).
+#![no_main]
+libfuzzer_sys::fuzz_target!(|data: &[u8]| cbfly_tests::fuzz::mission::mission(data));
