@@ -234,6 +234,10 @@ pub struct SitlArgs {
     /// Let the firmware print its messages on stderr.
     #[arg(long, short)]
     pub verbose: bool,
+    /// Require MAVLink 2 signing on the started firmware's client links with the key in FILE
+    /// (64 hexadecimal characters; passed on as `cbfly-fw --signing-key FILE`).
+    #[arg(long, value_name = "FILE")]
+    pub signing_key: Option<PathBuf>,
     /// End with exit 1 when the firmware dies or goes silent, instead of starting it again
     /// (or, external, waiting for it) and going on.
     #[arg(long)]

@@ -83,6 +83,19 @@ fn signal_name(sig: usize) -> &'static str {
 /// Runs `cbfly-sim sitl` with `args`.
 pub fn main(args: SitlArgs) -> ExitCode {
     let external = args.firmware == FirmwareMode::External;
+    if let Some(file) = &args.signing_key {
+        if external {
+            return usage_error(
+                "sitl",
+                "--signing-key is for the firmware cbfly-sim starts; give an external \
+                 firmware its own (cbfly-fw --signing-key FILE)",
+            );
+        }
+        // Refused here, naming the file, rather than by the firmware after start-up.
+        if let Err(e) = cbfly_runtime::cli::read_signing_key(file) {
+            return usage_error("sitl", &e);
+        }
+    }
     let link = match sim_link(
         args.transport.as_deref(),
         args.instance,
@@ -123,6 +136,7 @@ pub fn main(args: SitlArgs) -> ExitCode {
         instance: args.instance,
         speed: args.speed,
         verbose: args.verbose,
+        signing_key: args.signing_key.clone(),
         duration_s: args.duration,
     };
     let out = args

@@ -105,6 +105,7 @@ pub fn run_probed(
         realtime: opts.realtime,
         verbose: opts.verbose,
         clients: ClientLinks::None,
+        signing_key: None,
     };
     let conn = connect(opts.link.as_ref(), &opts.firmware, &spawn)?;
     let mut running = conn.running;

@@ -107,6 +107,9 @@ pub struct LiveOptions {
     pub speed: f64,
     /// Let the firmware print its messages.
     pub verbose: bool,
+    /// The key file a started firmware requires MAVLink 2 signing with on its client links
+    /// (`cbfly-fw --signing-key`).
+    pub signing_key: Option<std::path::PathBuf>,
     /// Stop after this much simulated time (testing); `None`: until stopped.
     pub duration_s: Option<f64>,
 }
@@ -167,6 +170,7 @@ pub fn run(
         realtime: false,
         verbose: opts.verbose,
         clients: ClientLinks::Instance(opts.instance),
+        signing_key: opts.signing_key.clone(),
     };
     let conn = connect(Some(&opts.link), &opts.firmware, &spawn)?;
     let mut running = conn.running;

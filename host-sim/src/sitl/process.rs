@@ -39,7 +39,7 @@ pub enum ClientLinks {
 }
 
 /// How to start the firmware process.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub struct SpawnArgs {
     /// `--realtime` (ticks on the wall clock).
     pub realtime: bool,
@@ -47,6 +47,8 @@ pub struct SpawnArgs {
     pub verbose: bool,
     /// Which client links it opens.
     pub clients: ClientLinks,
+    /// The key file it requires MAVLink 2 signing with on its client links (`--signing-key`).
+    pub signing_key: Option<std::path::PathBuf>,
 }
 
 /// The command line a started firmware gets after `firmware` (the module header).
@@ -61,6 +63,10 @@ pub fn firmware_args(sim_arg: &str, a: &SpawnArgs) -> Vec<String> {
             v.push("--instance".into());
             v.push(n.to_string());
         }
+    }
+    if let Some(p) = &a.signing_key {
+        v.push("--signing-key".into());
+        v.push(p.display().to_string());
     }
     if !a.verbose {
         v.push("--quiet".into());
@@ -275,6 +281,7 @@ mod tests {
             realtime: false,
             verbose: false,
             clients: ClientLinks::None,
+            signing_key: None,
         };
         assert_eq!(
             firmware_args("udp:127.0.0.1:4560", &run),
@@ -284,6 +291,7 @@ mod tests {
             realtime: true,
             verbose: true,
             clients: ClientLinks::Instance(3),
+            signing_key: None,
         };
         assert_eq!(
             firmware_args("iceoryx2:cbfly-sitl-3", &sitl),
@@ -304,6 +312,7 @@ mod tests {
             realtime: false,
             verbose: false,
             clients: ClientLinks::None,
+            signing_key: None,
         };
         let e = spawn_firmware("udp:127.0.0.1:9", &args).unwrap_err();
         assert!(e.contains("only the cbfly-sim executable"), "{e}");

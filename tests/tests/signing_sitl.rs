@@ -1,0 +1,269 @@
+//! MAVLink 2 signing end to end: `cbfly-sim sitl --signing-key FILE --instance 230` (the
+//! firmware as its own process, started with the key) against pymavlink's signing
+//! (`tests/interop/signing.py`, from `CBFLY_PYTHON`, default `.venv`): a signed client is
+//! answered and changes a parameter; unsigned, wrong-key and replayed frames get nothing and
+//! change nothing; the firmware's frames verify with the key and fail with another;
+//! SETUP_SIGNING is refused unsigned, rotates the key and turns signing off when signed.
+//! Also: key files that are missing, short or not hexadecimal are refused, naming the file.
+//!
+//! The sitl is the release build (`cargo build --release -p cbfly-sim`, as the interop tests
+//! use). Logs are kept under the test's temporary directory (`signing_sitl/`).
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+/// How long the sitl may take to print `ready`.
+const READY_TIMEOUT: Duration = Duration::from_secs(90);
+/// What the client is told (`--timeout`); it is killed after a margin more.
+const CLIENT_TIMEOUT_S: u64 = 60;
+/// How long the sitl may take to exit after SIGTERM.
+const STOP_TIMEOUT: Duration = Duration::from_secs(20);
+/// The instance (ports 14810, 18800; signing's range is 230..239).
+const INSTANCE: u16 = 230;
+/// The test key.
+const KEY_HEX: &str = "8f1e2d3c4b5a69788796a5b4c3d2e1f00f1e2d3c4b5a69788796a5b4c3d2e1f0";
+
+fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("tests/ has a parent")
+        .to_path_buf()
+}
+
+fn tmp_dir() -> PathBuf {
+    let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("signing_sitl");
+    std::fs::create_dir_all(&d).expect("temporary dir");
+    d
+}
+
+/// The release `cbfly-sim`, built in this test's target directory.
+fn cbfly_sim() -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable");
+    let target_dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .and_then(Path::parent)
+        .expect("target/<profile>/deps/<test>")
+        .to_path_buf();
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let status = Command::new(cargo)
+        .args([
+            "build",
+            "--quiet",
+            "--release",
+            "-p",
+            "cbfly-sim",
+            "--bin",
+            "cbfly-sim",
+        ])
+        .current_dir(workspace_root())
+        .env("CARGO_TARGET_DIR", &target_dir)
+        .status()
+        .expect("cargo build runs");
+    assert!(
+        status.success(),
+        "cargo build --release -p cbfly-sim failed"
+    );
+    target_dir.join("release/cbfly-sim")
+}
+
+fn python() -> PathBuf {
+    let py = std::env::var_os("CBFLY_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| workspace_root().join(".venv/bin/python"));
+    assert!(
+        py.exists(),
+        "no Python at {} (CBFLY_PYTHON unset or wrong): run scripts/setup-python",
+        py.display()
+    );
+    py
+}
+
+/// A running sitl; SIGKILLed on drop if still running.
+struct Sitl(Child);
+
+impl Drop for Sitl {
+    fn drop(&mut self) {
+        if let Ok(None) = self.0.try_wait() {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+}
+
+fn tail(path: &Path, n: usize) -> String {
+    let s = std::fs::read_to_string(path).unwrap_or_default();
+    let lines: Vec<&str> = s.lines().collect();
+    lines[lines.len().saturating_sub(n)..].join("\n")
+}
+
+#[test]
+fn pymavlink_signing_against_a_signed_sitl() {
+    let exe = cbfly_sim();
+    let dir = tmp_dir();
+    let key = dir.join("key.hex");
+    std::fs::write(&key, format!("{KEY_HEX}\n")).expect("key file");
+    let sitl_log = dir.join("sitl.log");
+    let mut child = Command::new(&exe)
+        .args(["sitl", "--instance", &INSTANCE.to_string(), "--speed", "2"])
+        .arg("--signing-key")
+        .arg(&key)
+        .arg("--out")
+        .arg(dir.join("out"))
+        .current_dir(workspace_root())
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(std::fs::File::create(&sitl_log).expect("sitl log"))
+        .spawn()
+        .expect("cbfly-sim sitl starts");
+    let stdout = child.stdout.take().expect("stdout");
+    let mut sitl = Sitl(child);
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    let until = Instant::now() + READY_TIMEOUT;
+    loop {
+        match rx.recv_timeout(Duration::from_millis(200)) {
+            Ok(line) if line.contains("ready") => break,
+            Ok(_) | Err(mpsc::RecvTimeoutError::Timeout) => {}
+            Err(mpsc::RecvTimeoutError::Disconnected) => panic!(
+                "cbfly-sim sitl ended before `ready`: {}",
+                tail(&sitl_log, 40)
+            ),
+        }
+        assert!(
+            Instant::now() < until,
+            "no `ready` within {READY_TIMEOUT:?}: {}",
+            tail(&sitl_log, 40)
+        );
+    }
+    std::thread::spawn(move || for _ in rx {});
+
+    let client_log = dir.join("client.log");
+    let mut client = Command::new(python())
+        .arg(workspace_root().join("tests/interop/signing.py"))
+        .args(["--instance", &INSTANCE.to_string()])
+        .args(["--timeout", &CLIENT_TIMEOUT_S.to_string()])
+        .arg("--key-file")
+        .arg(&key)
+        .current_dir(workspace_root())
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(std::fs::File::create(&client_log).expect("client log"))
+        .spawn()
+        .expect("the client starts");
+    let kill_at = Instant::now() + Duration::from_secs(CLIENT_TIMEOUT_S + 30);
+    let status = loop {
+        if let Some(s) = client.try_wait().expect("wait client") {
+            break Some(s);
+        }
+        if Instant::now() > kill_at {
+            let _ = client.kill();
+            let _ = client.wait();
+            break None;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    let mut out = String::new();
+    if let Some(mut o) = client.stdout.take() {
+        let _ = std::io::Read::read_to_string(&mut o, &mut out);
+    }
+    let json = out
+        .lines()
+        .rev()
+        .find_map(|l| serde_json::from_str::<Value>(l.trim()).ok())
+        .unwrap_or(Value::Null);
+    // Every check of the module header held, by the client's own account.
+    assert!(
+        status.is_some_and(|s| s.success()) && json["ok"] == Value::Bool(true),
+        "signing.py: exit {status:?}\nresult: {json}\nclient stderr:\n{}\nsitl stderr:\n{}",
+        tail(&client_log, 40),
+        tail(&sitl_log, 40)
+    );
+    eprintln!("signing.py: {json}");
+
+    let pid = sitl.0.id().to_string();
+    let _ = Command::new("kill").args(["-TERM", &pid]).status();
+    let until = Instant::now() + STOP_TIMEOUT;
+    while sitl.0.try_wait().expect("wait sitl").is_none() {
+        assert!(
+            Instant::now() < until,
+            "the sitl did not exit within {STOP_TIMEOUT:?} of SIGTERM"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    // The firmware's exit line counts exactly what the client sent that had to be refused:
+    // 3 unsigned frames and an unsigned SETUP_SIGNING, 3 wrong-key frames and 1 on the
+    // replaced key, the replay on two links; one rotation, one turning off, one refusal.
+    let log = std::fs::read_to_string(&sitl_log).unwrap_or_default();
+    let line = log
+        .lines()
+        .find(|l| l.starts_with("cbfly-fw: signing "))
+        .unwrap_or_else(|| {
+            panic!(
+                "no signing line in the sitl's stderr: {}",
+                tail(&sitl_log, 20)
+            )
+        });
+    assert!(
+        line.contains(
+            "refused: 4 unsigned, 4 bad signature, 2 replayed, 0 stale stream, 0 replay table \
+             full; SETUP_SIGNING: 1 key replaced, 1 turned off, 1 refused"
+        ),
+        "{line}"
+    );
+}
+
+#[test]
+fn bad_key_files_are_refused_naming_the_file() {
+    let exe = cbfly_sim();
+    let dir = tmp_dir();
+    let short = dir.join("short.hex");
+    std::fs::write(&short, "0123abcd\n").expect("write");
+    let not_hex = dir.join("not-hex.hex");
+    std::fs::write(&not_hex, KEY_HEX.replacen('8', "x", 1)).expect("write");
+    let missing = dir.join("missing.hex");
+    let _ = std::fs::remove_file(&missing);
+    let cases = [
+        (&missing, "cannot read it"),
+        (
+            &short,
+            "holds 8 characters, expected 64 hexadecimal characters",
+        ),
+        (&not_hex, "character 0 ('x') is not a hexadecimal digit"),
+    ];
+    for (file, why) in cases {
+        // Both the sitl and the firmware it would start (`cbfly-sim firmware` is cbfly-fw).
+        for args in [
+            vec!["sitl", "--instance", "231"],
+            vec!["firmware", "--no-clients"],
+        ] {
+            let o = Command::new(&exe)
+                .args(&args)
+                .arg("--signing-key")
+                .arg(file)
+                .stdin(Stdio::null())
+                .output()
+                .expect("runs");
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert_eq!(
+                o.status.code(),
+                Some(2),
+                "{args:?} {}: {err}",
+                file.display()
+            );
+            assert!(
+                err.contains(&format!("--signing-key {}: {why}", file.display())),
+                "{args:?}: {err}"
+            );
+        }
+    }
+}
