@@ -306,14 +306,22 @@ fn the_firmware_started_for_instance_n_sends_its_heartbeat_to_the_api_port() {
 #[test]
 fn a_silent_firmware_ends_it_with_exit_1_and_its_outputs() {
     // An external firmware killed after set-up: a firmware it did not start is noticed gone
-    // only by its silence, 5 s without an answer.
+    // only by its silence, 5 s without an answer; --exit-on-firmware-loss ends the run then
+    // (without it, the sitl waits for a new firmware: tests/tests/faults_in_flight.rs).
     let instance = 205;
     let port = 4560 + instance;
     let out = out_dir("silent");
     let mut sitl = Sitl::start(
         instance,
         &out,
-        &["--transport", "udp", "--firmware", "external", "--quiet"],
+        &[
+            "--transport",
+            "udp",
+            "--firmware",
+            "external",
+            "--quiet",
+            "--exit-on-firmware-loss",
+        ],
     );
     let mut fw = Command::new(SIM)
         .args([

@@ -140,6 +140,8 @@ pub fn main(args: SitlArgs) -> ExitCode {
         duration_s: args.duration,
     };
     let out = args
+        exit_on_firmware_loss: args.exit_on_firmware_loss,
+        state_fault: args.state_fault,
         .out
         .clone()
         .unwrap_or_else(|| default_out(scenario.name(), args.instance));

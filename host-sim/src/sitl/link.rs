@@ -192,6 +192,18 @@ impl Link {
     pub fn send<M: Message>(&mut self, msg: &M) -> Result<(), String> {
         let mut f = [0u8; MAX_FRAME_LEN];
         let n = encode(
+    /// Queues a fault stage's messages ([`super::faults`]) in their order.
+    pub fn send_out(&mut self, out: &[super::faults::Out]) -> Result<(), String> {
+        use super::faults::Out;
+        for o in out {
+            match o {
+                Out::Odometry(m) => self.send(m)?,
+                Out::Sensor(m) => self.send(m)?,
+            }
+        }
+        Ok(())
+    }
+
             Header {
                 system_id: SIM_HEADER.0,
                 component_id: SIM_HEADER.1,

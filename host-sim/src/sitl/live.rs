@@ -15,8 +15,17 @@
 //!   behind, it does not sleep and just goes on, so a small lag (scheduling jitter) is made
 //!   up; a step that starts more than a period late is counted (`sim_late_steps`), and one
 //!   more than [`MAX_CATCH_UP`] late moves the schedule to now, so a stall (a slow firmware)
-//!   is never followed by a burst of steps. A firmware that does not answer for
-//!   [`super::step::FIRMWARE_TIMEOUT`] ends the run with an error.
+//!   is never followed by a burst of steps.
+//! - **Firmware loss** (docs/reliability.md §4): a started firmware that dies, or any
+//!   firmware that does not answer for [`super::step::FIRMWARE_TIMEOUT`], is replaced: a
+//!   started one is killed (if still there) and started again, an external one is waited
+//!   for; then the set-up is done again (handshake, parameters, fence) and the loop goes on
+//!   from the period it stopped at. The plant waits meanwhile, as a lockstep simulator does
+//!   for its firmware; the new firmware finds the vehicle where the old one left it, landed
+//!   or not. Each replacement is counted (`sitl.firmware_restarts`) and said on stderr.
+//!   With `exit_on_firmware_loss` the run ends with an error instead.
+//! - **State faults**: `state_fault` passes the state messages through
+//!   [`super::faults`].
 //! - **Stop**: when the stop flag is set (SIGINT or SIGTERM in the CLI), or after
 //!   `duration_s` of simulated time. The firmware is killed and reaped, the link closed.
 //! - **Records**: the summary accumulates every tick; the trajectory is kept decimated in
@@ -33,7 +42,8 @@ use cbfly_link::transport::TransportSpec;
 use super::history::History;
 use super::link::{Link, SitlError};
 use super::plant::SitlPlant;
-use super::process::{connect, ClientLinks, Firmware, SpawnArgs};
+use super::faults::StateFault;
+use super::process::{connect, spawn_firmware, ClientLinks, Firmware, Running, SpawnArgs};
 use super::setup;
 use super::step::{Answer, FirmwareReport, Stepper};
 use crate::scenario::Scenario;
@@ -114,6 +124,10 @@ pub struct LiveOptions {
     pub duration_s: Option<f64>,
 }
 
+    /// End the run when the firmware dies or goes silent, instead of replacing it.
+    pub exit_on_firmware_loss: bool,
+    /// Duplicate, reorder or delay the state messages ([`super::faults`]).
+    pub state_fault: Option<StateFault>,
 /// Why the loop ended.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum End {
@@ -149,6 +163,10 @@ pub struct LiveRun {
 /// Flies `s` live (module header) until `stop` is set. `on_ready` runs once, after the
 /// set-up; `progress` after each step with the simulated time \[s\]. `Err`: the flight
 /// could not start (no firmware, a refused set-up); a stop during set-up is not an error.
+    /// Firmwares that replaced a dead or silent one (module header).
+    pub firmware_restarts: u32,
+    /// Periods the state-fault stage touched (`None`: no stage).
+    pub state_faults_injected: Option<u64>,
 pub fn run(
     s: &Scenario,
     opts: &LiveOptions,
@@ -192,10 +210,15 @@ pub fn run(
             return Err(e);
         }
         Err(_) => End::Stopped,
+    let firmware_link = conn.firmware_link;
         Ok(()) => {
             on_ready();
             // The summary's wall time is the loop's.
             started = Instant::now();
+    if let Some(f) = opts.state_fault {
+        stepper.inject_state_fault(f);
+    }
+    let mut firmware_restarts = 0u32;
             let max_k = opts.duration_s.map(|d| (d / s.dt_s).round() as u64);
             let period_s = s.dt_s / opts.speed;
             let mut pace = Pacing::new(period_s);
@@ -219,7 +242,34 @@ pub fn run(
                     Err(SitlError::Stopped) => break End::Stopped,
                     // The firmware dies with us on a terminal's Ctrl-C: not a failure then.
                     Err(SitlError::Failed(_)) if link.stop_requested() => break End::Stopped,
-                    Err(SitlError::Failed(e)) => break End::Failed(e),
+                    Err(SitlError::Failed(e)) if opts.exit_on_firmware_loss => {
+                        break End::Failed(e)
+                    }
+                    Err(SitlError::Failed(e)) => {
+                        eprintln!("cbfly-sim sitl: {e}: waiting for a firmware");
+                        let again = replace_firmware(&mut running, &firmware_link, &spawn)
+                            .map_err(SitlError::Failed)
+                            .and_then(|()| setup::handshake(&mut link, &mut running))
+                            .and_then(|()| setup::upload_params(&mut link, &mut running, &params))
+                            .and_then(|()| setup::upload_fence(s, &mut link, &mut running, &home));
+                        match again {
+                            Ok(()) => {
+                                firmware_restarts += 1;
+                                eprintln!(
+                                    "cbfly-sim sitl: a firmware is back (restart \
+                                     {firmware_restarts}) at t = {:.3} s",
+                                    k as f64 * s.dt_s
+                                );
+                                pace.wait(k, &link);
+                                continue;
+                            }
+                            Err(SitlError::Stopped) => break End::Stopped,
+                            Err(SitlError::Failed(_)) if link.stop_requested() => {
+                                break End::Stopped
+                            }
+                            Err(SitlError::Failed(e)) => break End::Failed(e),
+                        }
+                    }
                 }
                 progress(k as f64 * s.dt_s);
                 k += 1;
@@ -277,11 +327,29 @@ impl Pacing {
         }
     }
 
+        firmware_restarts,
+        state_faults_injected: stepper.state_faults_injected(),
     /// Sleeps until step `k` is due (waking early when a stop is asked for); when behind,
     /// returns at once, and more than [`MAX_CATCH_UP`] behind moves the schedule to now.
     fn wait(&mut self, k: u64, link: &Link) {
         let due = self.anchor + self.period.mul_f64((k - self.anchor_k) as f64);
         loop {
+/// Makes way for a new firmware after a loss: a started one is killed and reaped (if it is
+/// still there) and started again on `firmware_link`; an external one is left to come back
+/// by itself (the handshake waits for it).
+fn replace_firmware(
+    running: &mut Running,
+    firmware_link: &str,
+    spawn: &SpawnArgs,
+) -> Result<(), String> {
+    if let Running::Process(_) = running {
+        // The old process is killed and reaped when it is replaced.
+        *running = Running::External;
+        *running = Running::Process(spawn_firmware(firmware_link, spawn)?);
+    }
+    Ok(())
+}
+
             let now = Instant::now();
             if now >= due || link.stop_requested() {
                 break;
@@ -371,4 +439,7 @@ mod tests {
         let top = ClientPorts::of(MAX_INSTANCE);
         assert!(top.gcs_local > top.api_local);
     }
+                    "firmware_restarts": self.firmware_restarts,
+                    "state_fault": opts.state_fault.map(|f| format!("{f:?}")),
+                    "state_faults_injected": self.state_faults_injected,
 }

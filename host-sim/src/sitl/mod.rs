@@ -5,11 +5,13 @@
 //! - [`step`]: the stepping core both share (sensors, the firmware's answer, the record, the
 //!   plant step), with the sensor messages of [`sensors`] and the plant of [`plant`];
 //! - [`setup`]: the handshake, the parameters ([`params`]), the fence, arming;
+//! - [`faults`]: duplicated, reordered and delayed state messages, on purpose;
 //! - [`process`]: where the firmware runs, starting and stopping it; [`link`]: the MAVLink
 //!   link and flight.tlog; [`memory`]: the in-process link; [`history`]: the bounded
 //!   trajectory of a live flight.
 
 pub mod bridge;
+pub mod faults;
 pub mod history;
 pub mod link;
 pub mod live;

@@ -281,7 +281,7 @@ pub fn upload_fence(
 pub fn first_tick(
     link: &mut Link,
     running: &mut Running,
-    stepper: &Stepper<'_>,
+    stepper: &mut Stepper<'_>,
     plant: &super::plant::SitlPlant,
     realtime: bool,
 ) -> Result<(), SitlError> {

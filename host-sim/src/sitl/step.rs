@@ -28,6 +28,7 @@ use nalgebra::Vector3;
 use super::link::{Link, SitlError};
 use super::plant::SitlPlant;
 use super::process::Running;
+use super::faults::{FaultStage, Out, StateFault};
 use super::sensors;
 use crate::closed_loop::{Record, TrueBarrier};
 use crate::scenario::{Scenario, ScenarioObstacle};
@@ -88,6 +89,7 @@ pub struct Stepper<'s> {
     compute_total_us: f64,
     compute_n: u64,
     round_trips_ns: Option<Vec<u32>>,
+    faults: Option<FaultStage>,
     /// The firmware's counters so far.
     pub report: FirmwareReport,
 }
@@ -118,6 +120,7 @@ impl<'s> Stepper<'s> {
             compute_total_us: 0.0,
             compute_n: 0,
             round_trips_ns: None,
+            faults: None,
             report: FirmwareReport::default(),
         })
     }
@@ -139,14 +142,26 @@ impl<'s> Stepper<'s> {
         self.round_trips_ns.take().unwrap_or_default()
     }
 
+    /// From now on, passes the state messages through a fault-injecting stage
+    /// ([`super::faults`]).
+    pub fn inject_state_fault(&mut self, fault: StateFault) {
+        self.faults = Some(FaultStage::new(fault));
+    }
+
+    /// The periods the state-fault stage touched (`None` without one).
+    pub fn state_faults_injected(&self) -> Option<u64> {
+        self.faults.as_ref().map(|f| f.injected)
+    }
+
     /// Whether the firmware's last answer said it is armed (`None` before any).
     pub fn armed(&self) -> Option<bool> {
         self.armed
     }
 
-    /// Sends the sensor set of period `k` at `t_us`, HIL_SENSOR last.
+    /// Sends the sensor set of period `k` at `t_us`, HIL_SENSOR last (through the
+    /// state-fault stage, when there is one).
     pub fn send_sensors(
-        &self,
+        &mut self,
         link: &mut Link,
         plant: &SitlPlant,
         t_us: u64,
@@ -177,11 +192,25 @@ impl<'s> Stepper<'s> {
             }
         }
         link.send(&sensors::hil_state_quaternion(&st, home))?;
-        link.send(&sensors::odometry(&st))?;
+        let odometry = sensors::odometry(&st);
+        let sensor = sensors::hil_sensor(&st, home);
+        let Some(stage) = self.faults.as_mut() else {
+            link.send(&odometry)?;
+            if k.is_multiple_of(self.gps_every) {
+                link.send(&sensors::hil_gps(&st, home))?;
+            }
+            return link.send(&sensor);
+        };
+        let mut out = Vec::new();
+        stage.odometry(k, odometry.clone(), &mut out);
         if k.is_multiple_of(self.gps_every) {
+            link.send_out(&out)?;
+            out.clear();
             link.send(&sensors::hil_gps(&st, home))?;
         }
-        link.send(&sensors::hil_sensor(&st, home))
+        out.push(Out::Sensor(sensor.clone()));
+        stage.after_sensor(k, &odometry, &sensor, &mut out);
+        link.send_out(&out)
     }
 
     /// Control period `k` (module header): sensors, answer, record, plant step.
