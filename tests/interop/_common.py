@@ -146,6 +146,7 @@ class FenceWatch:
         return {
             "min_fence_distance_m": None if math.isinf(self.min_distance) else self.min_distance,
             "fence_radius_m": self.radius,
+            "fence_centre_ne_m": list(self.centre),
             "fence_samples": self.samples,
         }
 

@@ -1,8 +1,10 @@
 //! Real MAVLink clients fly the real firmware: each test starts `cbfly-sim sitl --instance N
 //! --speed 2` (the firmware as its own process, PX4's client ports for instance N), waits for
 //! its `ready` line, runs one client against it, and checks the client's exit status and the
-//! JSON line it prints (for the flights: the vehicle stayed out of the exclusion circle the
-//! client uploaded, by the client's own telemetry). Then the sitl gets SIGTERM and must exit.
+//! JSON line it prints. Then the sitl gets SIGTERM and must exit. For the flights, the
+//! vehicle stayed out of the exclusion circle the client uploaded: judged on the plant's true
+//! state (the sitl's trajectory.csv) against the clearance the firmware claims, radius +
+//! CBF_FENCE_MRG, and by the client's own telemetry against the radius.
 //!
 //! The clients:
 //! - `cbfly-rust-offboard` (examples/rust-offboard, the `mavlink` crate);
@@ -106,6 +108,8 @@ fn python(var: &str, venv: &str) -> PathBuf {
 struct Sitl {
     child: Child,
     log: PathBuf,
+    /// Where it writes summary.json and trajectory.csv (the plant's true state) on stop.
+    out: PathBuf,
 }
 
 impl Sitl {
@@ -113,6 +117,7 @@ impl Sitl {
         // Release: the sitl runs paced by the wall clock, and a debug firmware cannot keep up.
         let exe = cargo_bin("cbfly-sim", "cbfly-sim", true);
         let log = log_dir().join(format!("sitl-{instance}.log"));
+        let out = log_dir().join(format!("sitl-{instance}"));
         let err = std::fs::File::create(&log).expect("sitl log");
         let mut cmd = Command::new(&exe);
         cmd.arg("sitl");
@@ -123,6 +128,8 @@ impl Sitl {
         let speed = std::env::var("CBFLY_INTEROP_SPEED").unwrap_or_else(|_| "2".into());
         let mut child = cmd
             .args(["--instance", &instance.to_string(), "--speed", &speed])
+            .arg("--out")
+            .arg(&out)
             .current_dir(workspace_root())
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
@@ -137,7 +144,7 @@ impl Sitl {
                 let _ = tx.send(line);
             }
         });
-        let mut sitl = Sitl { child, log };
+        let mut sitl = Sitl { child, log, out };
         let until = Instant::now() + READY_TIMEOUT;
         let mut seen = Vec::new();
         loop {
@@ -243,21 +250,75 @@ fn run_client(mut cmd: Command, name: &str) -> (Option<ExitStatus>, String, Stri
     )
 }
 
+/// The plant's true horizontal positions (north, east) [m] over the flight, from the
+/// trajectory.csv the sitl wrote on stop (every 10 ms for flights this short).
+fn true_positions_ne(out: &Path) -> Vec<[f64; 2]> {
+    let text = std::fs::read_to_string(out.join("trajectory.csv"))
+        .unwrap_or_else(|e| panic!("{}/trajectory.csv: {e}", out.display()));
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("a header").split(',').collect();
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| *h == name)
+            .unwrap_or_else(|| panic!("no {name} column"))
+    };
+    let (n, e) = (col("north_m"), col("east_m"));
+    lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            [f[n].parse().unwrap(), f[e].parse().unwrap()]
+        })
+        .collect()
+}
+
+/// Adds `true_min_fence_distance_m` (and the same per watched circle, for clients that watch
+/// several: `{"A": {…}, …}`) to a client's result: the plant's closest horizontal approach to
+/// each circle the client reported (`fence_centre_ne_m`, in the local frame whose origin is
+/// home, as the simulator's), over the whole flight.
+fn add_truth(json: &mut Value, truth: &[[f64; 2]]) {
+    let closest = |c: &Value| -> Option<f64> {
+        let (cn, ce) = (c.get(0)?.as_f64()?, c.get(1)?.as_f64()?);
+        truth
+            .iter()
+            .map(|p| (p[0] - cn).hypot(p[1] - ce))
+            .reduce(f64::min)
+    };
+    if let Some(d) = json.get("fence_centre_ne_m").and_then(closest) {
+        json["true_min_fence_distance_m"] = d.into();
+    }
+}
+
+/// The firmware's default margin outside a fence circle: its claimed clearance is the radius
+/// plus this (CBF_FENCE_MRG) [m].
+fn fence_margin_m() -> f64 {
+    let def = cbfly_runtime::params::DEFS
+        .iter()
+        .find(|d| d.name == "CBF_FENCE_MRG")
+        .expect("CBF_FENCE_MRG");
+    f64::from(def.default)
+}
+
 /// Starts the sitl, runs the client, stops the sitl; returns the client's JSON line after
-/// checking it succeeded.
+/// checking it succeeded, with the plant's true closest approach to its circle added
+/// ([`add_truth`]).
 fn fly(instance: u16, name: &str, mut client: Command) -> Value {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let sitl = Sitl::start(instance);
+    let out = sitl.out.clone();
     client.current_dir(workspace_root());
     let (status, stdout, stderr) = run_client(client, name);
     std::fs::write(log_dir().join(format!("{name}-{instance}.log")), &stderr).ok();
     let sitl_log = sitl.stderr();
     let sitl_status = sitl.stop();
-    let json = stdout
+    let mut json = stdout
         .lines()
         .rev()
         .find_map(|l| serde_json::from_str::<Value>(l.trim()).ok())
         .unwrap_or(Value::Null);
+    if json.is_object() {
+        add_truth(&mut json, &true_positions_ne(&out));
+    }
     assert!(
         status.is_some_and(|s| s.success()) && json["ok"] == Value::Bool(true),
         "{name} against sitl instance {instance}: exit {status:?}\nresult: {json}\n\
@@ -281,14 +342,34 @@ fn script(py: &Path, name: &str, instance: u16) -> Command {
     cmd
 }
 
-/// The flight clients: out of the circle, at the goal, velocity tracked, disarmed.
-fn check_flight(name: &str, json: &Value) {
-    let min = json["min_fence_distance_m"].as_f64();
-    let radius = json["fence_radius_m"].as_f64();
-    assert!(
-        matches!((min, radius), (Some(m), Some(r)) if m >= r),
-        "{name}: the vehicle entered the circle: {json}"
+/// The vehicle stayed out of the client's circle, judged on the plant's true state: never
+/// inside the radius (a collision) nor inside the clearance the firmware claims (radius +
+/// CBF_FENCE_MRG); and by the client's own telemetry too.
+fn check_fence_truth(name: &str, json: &Value) {
+    let radius = json["fence_radius_m"].as_f64().expect("fence_radius_m");
+    let truth = json["true_min_fence_distance_m"]
+        .as_f64()
+        .unwrap_or_else(|| panic!("{name}: no true distance (fence_centre_ne_m?): {json}"));
+    let clearance = radius + fence_margin_m();
+    eprintln!(
+        "{name}: true closest approach {truth:.4} m, clearance {clearance} m, radius {radius} m"
     );
+    assert!(
+        truth >= clearance,
+        "{name}: the vehicle came {truth} m from the circle's centre, inside its clearance \
+         {clearance} m (radius {radius} m): {json}"
+    );
+    let seen = json["min_fence_distance_m"].as_f64();
+    assert!(
+        seen.is_some_and(|m| m >= radius),
+        "{name}: by its own telemetry the client saw the vehicle inside the circle: {json}"
+    );
+}
+
+/// The flight clients: out of the circle (true state), at the goal, velocity tracked,
+/// disarmed.
+fn check_flight(name: &str, json: &Value) {
+    check_fence_truth(name, json);
     for key in ["reached", "velocity_tracked", "disarmed"] {
         assert_eq!(json[key], Value::Bool(true), "{name}: {key}: {json}");
     }
@@ -408,15 +489,9 @@ fn a_fence_replaced_in_flight_takes_effect_at_once() {
 fn a_setpoint_straight_behind_a_circle_stops_the_vehicle_and_reports_a_stall() {
     let py = python("CBFLY_PYTHON", ".venv");
     let json = fly(28, "fence_stall", script(&py, "fence_stall.py", 28));
-    // Outside the circle, stopped short of it, and the stall reported.
-    let (min, radius) = (
-        json["min_fence_distance_m"].as_f64(),
-        json["fence_radius_m"].as_f64(),
-    );
-    assert!(
-        matches!((min, radius), (Some(m), Some(r)) if m >= r),
-        "{json}"
-    );
+    // Outside the circle's clearance (true state), stopped short of it, and the stall
+    // reported.
+    check_fence_truth("fence_stall", &json);
     assert!(
         json["stall_text"]
             .as_str()

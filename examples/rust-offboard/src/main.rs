@@ -588,6 +588,7 @@ fn main() {
         "ok": ok,
         "min_fence_distance_m": if min.is_finite() { Some(min) } else { None },
         "fence_radius_m": args.fence_radius,
+        "fence_centre_ne_m": s.fence_centre,
         "reached": out.reached,
         "velocity_tracked": out.velocity_tracked,
         "landed": out.landed,
