@@ -143,6 +143,8 @@ fn the_issues_helix_at_3_5_m_s() {
         );
         assert_eq!(sum.collisions, 0, "{name}: {sum:#?}");
         assert!(sum.min_true_barrier_value >= 0.0, "{name}: {sum:#?}");
+        // The true distance never falls below the clearance √δ.
+        assert!(sum.min_clearance_margin_m >= 0.0, "{name}: {sum:#?}");
         assert!(
             sum.max_tilt_deg < 60.0,
             "{name}: the tilt guard never acts: {sum:#?}"
@@ -189,6 +191,7 @@ fn wind_is_absorbed_by_the_observer_and_the_reserved_budget() {
         );
         assert_eq!(sum.collisions, 0, "{speed} m/s, wind {wind}: {sum:#?}");
         assert!(sum.min_true_barrier_value >= 0.0, "{sum:#?}");
+        assert!(sum.min_clearance_margin_m >= 0.0, "{sum:#?}");
     }
     // A wind whose push with the drag of the flight exceeds what the envelope leaves is refused.
     let e = Scenario::from_toml(&windy(&c, 0.1, 40.0, 10.0), "windy.toml").unwrap_err();
