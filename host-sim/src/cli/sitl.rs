@@ -138,10 +138,10 @@ pub fn main(args: SitlArgs) -> ExitCode {
         verbose: args.verbose,
         signing_key: args.signing_key.clone(),
         duration_s: args.duration,
-    };
-    let out = args
         exit_on_firmware_loss: args.exit_on_firmware_loss,
         state_fault: args.state_fault,
+    };
+    let out = args
         .out
         .clone()
         .unwrap_or_else(|| default_out(scenario.name(), args.instance));

@@ -125,7 +125,9 @@ pub fn run_probed(
     let set_up = setup::handshake(&mut link, &mut running)
         .and_then(|()| setup::upload_params(&mut link, &mut running, &params))
         .and_then(|()| setup::upload_fence(s, &mut link, &mut running, &home))
-        .and_then(|()| setup::first_tick(&mut link, &mut running, &mut stepper, &plant, opts.realtime))
+        .and_then(|()| {
+            setup::first_tick(&mut link, &mut running, &mut stepper, &plant, opts.realtime)
+        })
         .and_then(|()| setup::arm_and_start_mission(&mut link, &mut running));
     if let Err(e) = set_up {
         link.flush_tlog().ok();

@@ -77,7 +77,10 @@ impl FromStr for StateFault {
             (_, None) => 1,
         };
         if kind == StateFaultKind::Delay && !(1..every).contains(&periods) {
-            return Err(format!("PERIODS {periods}: from 1 to EVERY − 1 = {}", every - 1));
+            return Err(format!(
+                "PERIODS {periods}: from 1 to EVERY − 1 = {}",
+                every - 1
+            ));
         }
         if it.next().is_some() {
             return Err("too many fields (KIND:EVERY[:PERIODS])".into());

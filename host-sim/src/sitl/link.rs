@@ -187,11 +187,6 @@ impl Link {
         Ok(())
     }
 
-    /// Encodes `msg` and adds it to the batch (the module header), flushing the batch first
-    /// when `msg` would not fit.
-    pub fn send<M: Message>(&mut self, msg: &M) -> Result<(), String> {
-        let mut f = [0u8; MAX_FRAME_LEN];
-        let n = encode(
     /// Queues a fault stage's messages ([`super::faults`]) in their order.
     pub fn send_out(&mut self, out: &[super::faults::Out]) -> Result<(), String> {
         use super::faults::Out;
@@ -204,6 +199,11 @@ impl Link {
         Ok(())
     }
 
+    /// Encodes `msg` and adds it to the batch (the module header), flushing the batch first
+    /// when `msg` would not fit.
+    pub fn send<M: Message>(&mut self, msg: &M) -> Result<(), String> {
+        let mut f = [0u8; MAX_FRAME_LEN];
+        let n = encode(
             Header {
                 system_id: SIM_HEADER.0,
                 component_id: SIM_HEADER.1,

@@ -39,10 +39,10 @@ use std::time::{Duration, Instant};
 use cbfly_link::geo::LocalFrame;
 use cbfly_link::transport::TransportSpec;
 
+use super::faults::StateFault;
 use super::history::History;
 use super::link::{Link, SitlError};
 use super::plant::SitlPlant;
-use super::faults::StateFault;
 use super::process::{connect, spawn_firmware, ClientLinks, Firmware, Running, SpawnArgs};
 use super::setup;
 use super::step::{Answer, FirmwareReport, Stepper};
@@ -122,12 +122,12 @@ pub struct LiveOptions {
     pub signing_key: Option<std::path::PathBuf>,
     /// Stop after this much simulated time (testing); `None`: until stopped.
     pub duration_s: Option<f64>,
-}
-
     /// End the run when the firmware dies or goes silent, instead of replacing it.
     pub exit_on_firmware_loss: bool,
     /// Duplicate, reorder or delay the state messages ([`super::faults`]).
     pub state_fault: Option<StateFault>,
+}
+
 /// Why the loop ended.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum End {
@@ -158,15 +158,15 @@ pub struct LiveRun {
     pub max_height_m: f64,
     /// Ticks the firmware answered while armed.
     pub armed_ticks: u64,
+    /// Firmwares that replaced a dead or silent one (module header).
+    pub firmware_restarts: u32,
+    /// Periods the state-fault stage touched (`None`: no stage).
+    pub state_faults_injected: Option<u64>,
 }
 
 /// Flies `s` live (module header) until `stop` is set. `on_ready` runs once, after the
 /// set-up; `progress` after each step with the simulated time \[s\]. `Err`: the flight
 /// could not start (no firmware, a refused set-up); a stop during set-up is not an error.
-    /// Firmwares that replaced a dead or silent one (module header).
-    pub firmware_restarts: u32,
-    /// Periods the state-fault stage touched (`None`: no stage).
-    pub state_faults_injected: Option<u64>,
 pub fn run(
     s: &Scenario,
     opts: &LiveOptions,
@@ -191,10 +191,15 @@ pub fn run(
         signing_key: opts.signing_key.clone(),
     };
     let conn = connect(Some(&opts.link), &opts.firmware, &spawn)?;
+    let firmware_link = conn.firmware_link;
     let mut running = conn.running;
     let mut link = Link::new(conn.transport, conn.datagram, tlog, stop);
     let home = LocalFrame::px4_sitl();
     let mut stepper = Stepper::new(s, home, Answer::Matching, None)?;
+    if let Some(f) = opts.state_fault {
+        stepper.inject_state_fault(f);
+    }
+    let mut firmware_restarts = 0u32;
     let mut started = Instant::now();
     let mut acc = Accumulator::new(s);
     let mut history = History::new(s.csv_every);
@@ -210,15 +215,10 @@ pub fn run(
             return Err(e);
         }
         Err(_) => End::Stopped,
-    let firmware_link = conn.firmware_link;
         Ok(()) => {
             on_ready();
             // The summary's wall time is the loop's.
             started = Instant::now();
-    if let Some(f) = opts.state_fault {
-        stepper.inject_state_fault(f);
-    }
-    let mut firmware_restarts = 0u32;
             let max_k = opts.duration_s.map(|d| (d / s.dt_s).round() as u64);
             let period_s = s.dt_s / opts.speed;
             let mut pace = Pacing::new(period_s);
@@ -301,7 +301,25 @@ pub fn run(
             f64::NAN
         },
         armed_ticks,
+        firmware_restarts,
+        state_faults_injected: stepper.state_faults_injected(),
     })
+}
+
+/// Makes way for a new firmware after a loss: a started one is killed and reaped (if it is
+/// still there) and started again on `firmware_link`; an external one is left to come back
+/// by itself (the handshake waits for it).
+fn replace_firmware(
+    running: &mut Running,
+    firmware_link: &str,
+    spawn: &SpawnArgs,
+) -> Result<(), String> {
+    if let Running::Process(_) = running {
+        // The old process is killed and reaped when it is replaced.
+        *running = Running::External;
+        *running = Running::Process(spawn_firmware(firmware_link, spawn)?);
+    }
+    Ok(())
 }
 
 /// The most the loop catches up without sleeping: further behind, the schedule restarts.
@@ -327,29 +345,11 @@ impl Pacing {
         }
     }
 
-        firmware_restarts,
-        state_faults_injected: stepper.state_faults_injected(),
     /// Sleeps until step `k` is due (waking early when a stop is asked for); when behind,
     /// returns at once, and more than [`MAX_CATCH_UP`] behind moves the schedule to now.
     fn wait(&mut self, k: u64, link: &Link) {
         let due = self.anchor + self.period.mul_f64((k - self.anchor_k) as f64);
         loop {
-/// Makes way for a new firmware after a loss: a started one is killed and reaped (if it is
-/// still there) and started again on `firmware_link`; an external one is left to come back
-/// by itself (the handshake waits for it).
-fn replace_firmware(
-    running: &mut Running,
-    firmware_link: &str,
-    spawn: &SpawnArgs,
-) -> Result<(), String> {
-    if let Running::Process(_) = running {
-        // The old process is killed and reaped when it is replaced.
-        *running = Running::External;
-        *running = Running::Process(spawn_firmware(firmware_link, spawn)?);
-    }
-    Ok(())
-}
-
             let now = Instant::now();
             if now >= due || link.stop_requested() {
                 break;
@@ -411,6 +411,9 @@ impl LiveRun {
                     "trajectory_rows": self.history.records().len(),
                     "max_height_m": self.max_height_m,
                     "armed_s": self.armed_ticks as f64 * s.dt_s,
+                    "firmware_restarts": self.firmware_restarts,
+                    "state_fault": opts.state_fault.map(|f| format!("{f:?}")),
+                    "state_faults_injected": self.state_faults_injected,
                 }),
             );
         }
@@ -439,7 +442,4 @@ mod tests {
         let top = ClientPorts::of(MAX_INSTANCE);
         assert!(top.gcs_local > top.api_local);
     }
-                    "firmware_restarts": self.firmware_restarts,
-                    "state_fault": opts.state_fault.map(|f| format!("{f:?}")),
-                    "state_faults_injected": self.state_faults_injected,
 }

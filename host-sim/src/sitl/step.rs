@@ -25,10 +25,10 @@ use cbfly_link::geo::LocalFrame;
 use cbfly_link::messages::{DebugFloatArray, HilActuatorControls, ObstacleDistance3d};
 use nalgebra::Vector3;
 
+use super::faults::{FaultStage, Out, StateFault};
 use super::link::{Link, SitlError};
 use super::plant::SitlPlant;
 use super::process::Running;
-use super::faults::{FaultStage, Out, StateFault};
 use super::sensors;
 use crate::closed_loop::{Record, TrueBarrier};
 use crate::scenario::{Scenario, ScenarioObstacle};
