@@ -50,8 +50,8 @@ use crate::mission::{FenceServer, Peer};
 use crate::obstacles::{Clearance, Obstacles, FRAME_LOCAL_NED};
 use crate::outbox::{Outbox, SYSTEM_ID};
 use crate::params::{Id, Params};
-use crate::streams::{LinkKind, StreamTable};
 use crate::sim_time::{state_time, tick_time, SampleTime};
+use crate::streams::{LinkKind, StreamTable};
 use crate::telemetry::Snapshot;
 
 /// The latest vehicle state and when it came (monotonic clock, for state loss).
