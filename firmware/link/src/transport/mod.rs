@@ -51,6 +51,11 @@ pub trait Transport {
     fn wait_readable(&mut self, timeout: core::time::Duration) -> Result<bool, TransportError>;
     /// A short description for logs, e.g. "udp 127.0.0.1:4560".
     fn describe(&self) -> &str;
+    /// Datagrams dropped because they came from someone other than the peer (the simulator's
+    /// UDP end; 0 for transports that cannot receive from strangers).
+    fn foreign_datagrams(&self) -> u64 {
+        0
+    }
 }
 
 /// The largest chunk one [`Transport::send`] carries (and so the size of a shm sample's payload

@@ -1,7 +1,10 @@
 //! UDP transport (`udp:HOST:PORT`), laid out like PX4's simulator link: the simulator BINDS the
-//! spec's address (it owns port 4560) and learns its peer from the first datagram it receives,
-//! re-learning it whenever a datagram comes from a different address (a restarted firmware gets
-//! a new ephemeral port); until it knows a peer, `send` drops the bytes. The firmware binds an
+//! spec's address (it owns port 4560) and learns its peer from the first datagram it receives;
+//! until it knows a peer, `send` drops the bytes. A datagram from another address is dropped
+//! and counted ([`UdpTransport::foreign_datagrams`]) while the peer is heard from, and makes
+//! that address the peer once the peer has been silent for [`PEER_SILENCE`] (a restarted
+//! firmware gets a new ephemeral port): so a flood from a stranger can neither take the
+//! simulator's traffic nor reach its parser while the firmware talks. The firmware binds an
 //! ephemeral port (`127.0.0.1:0` for a loopback simulator, the unspecified address otherwise) and
 //! `connect`s to the spec's address, so it only hears from the simulator. The socket is
 //! non-blocking; `wait_readable` polls it (`ppoll(2)` without a timeout) for the adaptive spin of
@@ -21,11 +24,15 @@ use super::poll::{self, Ready};
 use super::spin::Spin;
 use super::{Transport, TransportError, MAX_CHUNK};
 
+/// How long the simulator's peer must be silent before another address may replace it. The
+/// firmware answers every lockstep step and sends a HEARTBEAT every second otherwise.
+pub const PEER_SILENCE: Duration = Duration::from_secs(2);
+
 /// Which end this socket is.
 #[derive(Debug)]
 enum Mode {
-    /// Bound to the well-known address; the peer is whoever sent last.
-    Simulator { peer: Option<SocketAddr> },
+    /// Bound to the well-known address; the peer and when it was last heard.
+    Simulator { peer: Option<(SocketAddr, Instant)> },
     /// Ephemeral port, connected to the simulator.
     Firmware,
 }
@@ -37,6 +44,8 @@ pub struct UdpTransport {
     mode: Mode,
     description: String,
     dropped_sends: u64,
+    foreign: u64,
+    peer_silence: Duration,
     spin: Spin,
 }
 
@@ -63,6 +72,8 @@ impl UdpTransport {
                 mode: Mode::Simulator { peer: None },
                 description: format!("udp {bound} (simulator)"),
                 dropped_sends: 0,
+                foreign: 0,
+                peer_silence: PEER_SILENCE,
                 spin: Spin::new(),
             },
             bound,
@@ -88,6 +99,8 @@ impl UdpTransport {
             mode: Mode::Firmware,
             description: format!("udp {sim} (firmware, from {local})"),
             dropped_sends: 0,
+            foreign: 0,
+            peer_silence: PEER_SILENCE,
             spin: Spin::new(),
         })
     }
@@ -101,9 +114,15 @@ impl UdpTransport {
     /// simulator's address.
     pub fn peer(&self) -> Option<SocketAddr> {
         match self.mode {
-            Mode::Simulator { peer } => peer,
+            Mode::Simulator { peer } => peer.map(|(a, _)| a),
             Mode::Firmware => self.socket.peer_addr().ok(),
         }
+    }
+
+    /// How long the peer must be silent before another address replaces it (the
+    /// simulator's end; [`PEER_SILENCE`] unless set).
+    pub fn set_peer_silence(&mut self, silence: Duration) {
+        self.peer_silence = silence;
     }
 
     /// How many datagrams `send` dropped because the socket's send buffer was full.
@@ -115,7 +134,9 @@ impl UdpTransport {
         loop {
             let sent = match self.mode {
                 Mode::Simulator { peer: None } => return Ok(()),
-                Mode::Simulator { peer: Some(peer) } => self.socket.send_to(chunk, peer),
+                Mode::Simulator {
+                    peer: Some((peer, _)),
+                } => self.socket.send_to(chunk, peer),
                 Mode::Firmware => self.socket.send(chunk),
             };
             return match sent {
@@ -143,12 +164,24 @@ impl Transport for UdpTransport {
     fn recv(&mut self, buf: &mut [u8]) -> Result<usize, TransportError> {
         loop {
             let got = match &mut self.mode {
-                Mode::Simulator { peer } => self.socket.recv_from(buf).map(|(n, from)| {
-                    if *peer != Some(from) {
-                        *peer = Some(from);
+                Mode::Simulator { peer } => match self.socket.recv_from(buf) {
+                    Ok((n, from)) => {
+                        let now = Instant::now();
+                        match peer {
+                            Some((p, heard)) if *p != from => {
+                                if now.duration_since(*heard) < self.peer_silence {
+                                    // A stranger while the peer talks: dropped, counted.
+                                    self.foreign += 1;
+                                    continue;
+                                }
+                                *peer = Some((from, now));
+                            }
+                            _ => *peer = Some((from, now)),
+                        }
+                        Ok(n)
                     }
-                    n
-                }),
+                    Err(e) => Err(e),
+                },
                 Mode::Firmware => self.socket.recv(buf),
             };
             match got {
@@ -161,6 +194,10 @@ impl Transport for UdpTransport {
                 Err(e) => return Err(TransportError::Io(e)),
             }
         }
+    }
+
+    fn foreign_datagrams(&self) -> u64 {
+        self.foreign
     }
 
     fn wait_readable(&mut self, timeout: Duration) -> Result<bool, TransportError> {
@@ -236,7 +273,16 @@ mod tests {
         assert_eq!(&buf[..n], b"one");
         assert_eq!(sim.peer(), Some(fw1.local_addr().unwrap()));
 
+        // A second sender while the first talks is a stranger: dropped and counted.
         let mut fw2 = UdpTransport::connect_fw(addr).unwrap();
+        fw2.send(b"stranger").unwrap();
+        std::thread::sleep(Duration::from_millis(50));
+        assert_eq!(sim.recv(&mut buf).unwrap(), 0);
+        assert_eq!(sim.foreign_datagrams(), 1);
+        assert_eq!(sim.peer(), Some(fw1.local_addr().unwrap()));
+        // Once the first has been silent long enough, the second is the restarted peer.
+        sim.set_peer_silence(Duration::from_millis(100));
+        std::thread::sleep(Duration::from_millis(150));
         fw2.send(b"two").unwrap();
         let n = recv_within(&mut sim, &mut buf);
         assert_eq!(&buf[..n], b"two");
