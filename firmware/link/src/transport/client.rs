@@ -2,8 +2,10 @@
 //! `mavlink` instances do (docs/interop.md §1). It binds a local port (14580 for the offboard
 //! API link, 18570 for the ground station) and starts with one remote: the port a client
 //! listens on (127.0.0.1:14540 for MAVSDK, 14550 for QGroundControl), where streams go before
-//! anyone has spoken. Every address a datagram comes from becomes a peer; streams go to the
-//! default remote and to every peer, replies only to the peer that asked. A peer silent for
+//! anyone has spoken. An address becomes a peer once a datagram from it held a valid frame
+//! ([`ClientSocket::admit`]; until then it is only the provisional sender of that datagram), so
+//! a flood of garbage from many ports cannot push the real clients out of the table; streams
+//! go to the default remote and to every peer, replies only to the peer that asked. A peer silent for
 //! [`PEER_TIMEOUT`] is forgotten; a client that went away is not an error (ICMP "port
 //! unreachable" is swallowed) and sends never block (a full buffer drops the datagram,
 //! counted).
@@ -21,9 +23,12 @@ pub const MAX_PEERS: usize = 8;
 /// A peer that sent nothing for this long is forgotten.
 pub const PEER_TIMEOUT: Duration = Duration::from_secs(10);
 
-/// Which client a datagram came from: an index into the link's peer table, valid until the
-/// next [`ClientSocket::recv`].
+/// Which client a datagram came from: an index into the link's peer table, or
+/// [`PROVISIONAL`] for an address not (yet) in it; valid until the next [`ClientSocket::recv`].
 pub type PeerId = usize;
+
+/// The [`PeerId`] of the last datagram's sender while it is not a peer.
+pub const PROVISIONAL: PeerId = usize::MAX;
 
 #[derive(Debug, Clone, Copy)]
 struct Peer {
@@ -37,6 +42,8 @@ pub struct ClientSocket {
     socket: UdpSocket,
     default_remote: SocketAddr,
     peers: heapless::Vec<Peer, MAX_PEERS>,
+    /// The sender of the last datagram when it is not a peer.
+    provisional: Option<SocketAddr>,
     dropped_sends: u64,
     description: String,
 }
@@ -60,6 +67,7 @@ impl ClientSocket {
             socket,
             default_remote,
             peers: heapless::Vec::new(),
+            provisional: None,
             dropped_sends: 0,
             description: format!("udp:{bound} -> {default_remote}"),
         })
@@ -85,8 +93,8 @@ impl ClientSocket {
         self.dropped_sends
     }
 
-    /// Reads one datagram if there is one: its length and the peer it came from. A new
-    /// address becomes a peer (the oldest-heard one makes room when the table is full).
+    /// Reads one datagram if there is one: its length and the peer it came from
+    /// ([`PROVISIONAL`] for an address that is not a peer: [`Self::admit`] makes it one).
     pub fn recv(
         &mut self,
         buf: &mut [u8; MAX_CHUNK],
@@ -100,20 +108,12 @@ impl ClientSocket {
                     let id = match self.peers.iter().position(|p| p.addr == from) {
                         Some(i) => {
                             self.peers[i].last_heard = now;
+                            self.provisional = None;
                             i
                         }
                         None => {
-                            if self.peers.is_full() {
-                                let oldest = (0..self.peers.len())
-                                    .min_by_key(|&i| self.peers[i].last_heard)
-                                    .unwrap_or(0);
-                                self.peers.swap_remove(oldest);
-                            }
-                            let _ = self.peers.push(Peer {
-                                addr: from,
-                                last_heard: now,
-                            });
-                            self.peers.len() - 1
+                            self.provisional = Some(from);
+                            PROVISIONAL
                         }
                     };
                     return Ok(Some((n, id)));
@@ -124,6 +124,26 @@ impl ClientSocket {
                 Err(e) => return Err(e.into()),
             }
         }
+    }
+
+    /// Makes the sender of the last datagram (`id` from [`Self::recv`]) a peer, if it is not
+    /// one (the oldest-heard one makes room when the table is full); returns its id.
+    pub fn admit(&mut self, id: PeerId) -> PeerId {
+        let Some(addr) = self.provisional.filter(|_| id == PROVISIONAL) else {
+            return id;
+        };
+        self.provisional = None;
+        if self.peers.is_full() {
+            let oldest = (0..self.peers.len())
+                .min_by_key(|&i| self.peers[i].last_heard)
+                .unwrap_or(0);
+            self.peers.swap_remove(oldest);
+        }
+        let _ = self.peers.push(Peer {
+            addr,
+            last_heard: Instant::now(),
+        });
+        self.peers.len() - 1
     }
 
     fn send_one(&mut self, to: SocketAddr, bytes: &[u8]) -> Result<(), TransportError> {
@@ -141,6 +161,12 @@ impl ClientSocket {
 
     /// Sends `bytes` (≤ [`MAX_CHUNK`], whole frames) to the peer `to`.
     pub fn send_to(&mut self, to: PeerId, bytes: &[u8]) -> Result<(), TransportError> {
+        if to == PROVISIONAL {
+            return match self.provisional {
+                Some(addr) => self.send_one(addr, bytes),
+                None => Ok(()),
+            };
+        }
         match self.peers.get(to) {
             Some(p) => {
                 let addr = p.addr;
@@ -194,7 +220,7 @@ mod tests {
         while ids.len() < 2 {
             link.wait_readable(Duration::from_secs(2)).unwrap();
             while let Some((_, id)) = link.recv(&mut buf).unwrap() {
-                ids.push(id);
+                ids.push(link.admit(id));
             }
         }
         assert_eq!(link.peer_count(), 2);
@@ -211,6 +237,44 @@ mod tests {
         assert_eq!(&got[..n], b"reply");
         let n = b.recv(&mut got).unwrap();
         assert_eq!(&got[..n], b"again");
+    }
+
+    #[test]
+    fn senders_that_are_not_admitted_never_push_a_peer_out() {
+        let listener = UdpSocket::bind(loopback(0)).unwrap();
+        let mut link = ClientSocket::bind(loopback(0), listener.local_addr().unwrap()).unwrap();
+        let to = link.local_addr().unwrap();
+        let client = UdpSocket::bind(loopback(0)).unwrap();
+        client
+            .set_read_timeout(Some(Duration::from_secs(2)))
+            .unwrap();
+        client.send_to(b"a frame", to).unwrap();
+        let mut buf = [0u8; MAX_CHUNK];
+        link.wait_readable(Duration::from_secs(2)).unwrap();
+        let (_, id) = link.recv(&mut buf).unwrap().expect("a datagram");
+        assert_eq!(id, PROVISIONAL);
+        let id = link.admit(id);
+        assert_eq!((id, link.peer_count()), (0, 1));
+        // Twice as many strangers as there are places, none admitted.
+        let strangers: Vec<UdpSocket> = (0..2 * MAX_PEERS)
+            .map(|_| UdpSocket::bind(loopback(0)).unwrap())
+            .collect();
+        for s in &strangers {
+            s.send_to(b"garbage", to).unwrap();
+        }
+        let mut seen = 0;
+        while seen < strangers.len() {
+            link.wait_readable(Duration::from_secs(2)).unwrap();
+            while let Some((_, id)) = link.recv(&mut buf).unwrap() {
+                assert_eq!(id, PROVISIONAL);
+                seen += 1;
+            }
+        }
+        assert_eq!(link.peer_count(), 1);
+        link.broadcast(b"stream").unwrap();
+        let mut got = [0u8; 16];
+        let n = client.recv(&mut got).unwrap();
+        assert_eq!(&got[..n], b"stream");
     }
 
     #[test]
