@@ -86,6 +86,30 @@ pub struct AutopilotStats {
     /// Lockstep simulator pauses (silent for `COM_STATE_LOSS`; see
     /// [`Autopilot::check_state_loss`]).
     pub sim_pauses: u32,
+    /// Messages addressed to another system or component (`target_system` or
+    /// `target_component` neither 0 nor ours): ignored, as MAVLink asks, and counted.
+    pub not_for_us: u32,
+    /// PARAM_REQUEST_LISTs dropped: within [`PARAM_LIST_INTERVAL_US`] of the last list sent
+    /// on the same link.
+    pub param_lists_dropped: u32,
+}
+
+/// The shortest interval between two whole parameter lists sent on one link \[µs\]: a
+/// client asking faster gets one list per interval (each is ~90 PARAM_VALUEs), not a loop
+/// spent encoding them.
+pub const PARAM_LIST_INTERVAL_US: u64 = 250_000;
+
+impl AutopilotStats {
+    /// Whether a message for `target_system`, `target_component` is ours (0 is everyone, for
+    /// either); counts it when not.
+    pub(crate) fn addressed(&mut self, target_system: u8, target_component: u8) -> bool {
+        let ours = for_us(target_system)
+            && (target_component == 0 || target_component == crate::outbox::COMPONENT_ID);
+        if !ours {
+            self.not_for_us = self.not_for_us.saturating_add(1);
+        }
+        ours
+    }
 }
 
 /// The shortest interval between two STATUSTEXTs of one in-flight event kind \[µs\].
@@ -255,6 +279,10 @@ pub struct Autopilot {
     pub(crate) frame: LocalFrame,
     pub(crate) home_ned_m: Option<Vector3<f32>>,
     pub(crate) stats: AutopilotStats,
+    /// The link the fence upload in progress came on (where its retries go).
+    fence_link: LinkKind,
+    /// When each link (sim, API, GCS) was last sent the whole parameter list (monotonic µs).
+    param_list_at_us: [Option<u64>; 3],
     tick_due: Option<u64>,
     /// The last tick ran in lockstep (its clock is the simulator's).
     lockstep: bool,
@@ -433,6 +461,8 @@ impl Autopilot {
             frame,
             home_ned_m: None,
             stats: AutopilotStats::default(),
+            fence_link: LinkKind::Sim,
+            param_list_at_us: [None; 3],
             tick_due: None,
             lockstep: false,
             sim_paused: false,
@@ -679,7 +709,7 @@ impl Autopilot {
             SetPositionTargetLocalNed::ID => {
                 if let Some(m) = frame
                     .decode::<SetPositionTargetLocalNed>()
-                    .filter(|m| for_us(m.target_system))
+                    .filter(|m| self.stats.addressed(m.target_system, m.target_component))
                 {
                     self.on_setpoint(&m, now_us);
                 }
@@ -692,14 +722,24 @@ impl Autopilot {
             }
             ParamRequestList::ID => {
                 if let Some(m) = frame.decode::<ParamRequestList>() {
-                    if for_us(m.target_system) {
-                        self.param_list(out);
+                    if self.stats.addressed(m.target_system, m.target_component) {
+                        // One whole list per link per PARAM_LIST_INTERVAL_US: more is a
+                        // client faster than the loop, dropped and counted.
+                        let last = &mut self.param_list_at_us[link_index(link)];
+                        if last.is_some_and(|t| mono_us.saturating_sub(t) < PARAM_LIST_INTERVAL_US)
+                        {
+                            self.stats.param_lists_dropped =
+                                self.stats.param_lists_dropped.saturating_add(1);
+                        } else {
+                            *last = Some(mono_us);
+                            self.param_list(out);
+                        }
                     }
                 }
             }
             CommandLong::ID => {
                 if let Some(m) = frame.decode::<CommandLong>() {
-                    if for_us(m.target_system) {
+                    if self.stats.addressed(m.target_system, m.target_component) {
                         let c = crate::commands::Command::from_long(&m);
                         self.on_command(&c, link, peer(frame), out);
                     }
@@ -707,7 +747,7 @@ impl Autopilot {
             }
             CommandInt::ID => {
                 if let Some(m) = frame.decode::<CommandInt>() {
-                    if for_us(m.target_system) {
+                    if self.stats.addressed(m.target_system, m.target_component) {
                         let c = crate::commands::Command::from_int(&m);
                         self.on_command(&c, link, peer(frame), out);
                     }
@@ -715,7 +755,7 @@ impl Autopilot {
             }
             SetMode::ID => {
                 if let Some(m) = frame.decode::<SetMode>() {
-                    if for_us(m.target_system) {
+                    if self.stats.addressed(m.target_system, 0) {
                         self.on_set_mode(&m);
                     }
                 }
@@ -745,17 +785,20 @@ impl Autopilot {
             MissionCount::ID => {
                 if let Some(m) = frame
                     .decode::<MissionCount>()
-                    .filter(|m| for_us(m.target_system))
+                    .filter(|m| self.stats.addressed(m.target_system, m.target_component))
                 {
                     if let Some(c) = self.fence.on_count(&m, peer(frame), mono_us, out) {
                         self.set_fence(&c);
+                    }
+                    if self.fence.uploading() == Some(peer(frame)) {
+                        self.fence_link = link;
                     }
                 }
             }
             MissionItemInt::ID => {
                 if let Some(m) = frame
                     .decode::<MissionItemInt>()
-                    .filter(|m| for_us(m.target_system))
+                    .filter(|m| self.stats.addressed(m.target_system, m.target_component))
                 {
                     self.fence.set_vehicle(self.state.map(|s| s.body.pos_ned_m));
                     if let Some(c) = self.fence.on_item(&m, peer(frame), mono_us, out) {
@@ -771,7 +814,7 @@ impl Autopilot {
             MissionClearAll::ID => {
                 if let Some(m) = frame
                     .decode::<MissionClearAll>()
-                    .filter(|m| for_us(m.target_system))
+                    .filter(|m| self.stats.addressed(m.target_system, m.target_component))
                 {
                     if let Some(c) = self.fence.on_clear(m.mission_type, peer(frame), out) {
                         self.set_fence(&c);
@@ -781,7 +824,7 @@ impl Autopilot {
             MissionRequestList::ID => {
                 if let Some(m) = frame
                     .decode::<MissionRequestList>()
-                    .filter(|m| for_us(m.target_system))
+                    .filter(|m| self.stats.addressed(m.target_system, m.target_component))
                 {
                     self.fence.on_request_list(m.mission_type, peer(frame), out);
                 }
@@ -789,7 +832,7 @@ impl Autopilot {
             MissionRequestInt::ID => {
                 if let Some(m) = frame
                     .decode::<MissionRequestInt>()
-                    .filter(|m| for_us(m.target_system))
+                    .filter(|m| self.stats.addressed(m.target_system, m.target_component))
                 {
                     self.fence.on_request_item(&m, peer(frame), out);
                 }
@@ -800,12 +843,24 @@ impl Autopilot {
 
     /// Time-driven protocol work at monotonic `now_us`: mission retries, state loss, and the
     /// pre-arm check when the configuration changed.
+    /// (The retries of a fence upload that came on a client link go to that link:
+    /// [`Self::poll_link`].)
     pub fn poll(&mut self, now_us: u64, out: &mut Outbox) {
-        self.fence.poll(now_us, out);
+        if self.fence_link == LinkKind::Sim {
+            self.fence.poll(now_us, out);
+        }
         self.check_state_loss(now_us);
         if self.prearm_dirty {
             self.prearm_dirty = false;
             self.prearm_ok = self.state.is_some() && self.check_configuration().is_ok();
+        }
+    }
+
+    /// The time-driven protocol work of client link `link` at monotonic `now_us`: the
+    /// retries (and the cancellation) of a fence upload that came on it.
+    pub fn poll_link(&mut self, link: LinkKind, now_us: u64, out: &mut Outbox) {
+        if link.is_client() && self.fence_link == link {
+            self.fence.poll(now_us, out);
         }
     }
 
@@ -1048,6 +1103,12 @@ impl Autopilot {
         };
         if !(z < s.body.pos_ned_m.z) {
             self.event(severity::WARNING, "Takeoff refused: altitude below vehicle");
+            return Err(());
+        }
+        // No climb higher than the largest take-off height a parameter may ask for.
+        let max_climb_m = crate::params::DEFS[Id::MIS_TAKEOFF_ALT as usize].max;
+        if s.body.pos_ned_m.z - z > max_climb_m {
+            self.event(severity::WARNING, "Takeoff refused: altitude out of range");
             return Err(());
         }
         self.request_mode(Mode::Takeoff).map_err(|_| ())?;

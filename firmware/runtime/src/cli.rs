@@ -5,7 +5,7 @@
 //! cbfly-fw [--sim udp:HOST:PORT | iceoryx2:NAME | serial:PATH[:BAUD]]
 //!          [--realtime [--timer-slack-ns N] [--latency-out FILE]]
 //!          [--rt [--rt-priority P] [--cpu N]] [--param NAME=VALUE]... [--instance N]
-//!          [--no-clients] [--quiet]
+//!          [--no-clients] [--counters-out FILE] [--quiet]
 //! ```
 //! Default: `--sim udp:127.0.0.1:4560`, lockstep (one tick per HIL_SENSOR), and PX4 SITL's
 //! client links: the offboard API binds UDP 14580 + N and sends to 14540 + N, the ground
@@ -20,7 +20,9 @@
 //! `--latency-out`: the real-time loop's wake-up and compute histograms, its deadline misses
 //! by cause, the timer slack and what `--rt` was granted, as JSON, and printing the signing
 //! counters when `--signing-key` was given); a transport error ends it
-//! with exit code 1, bad usage with 2.
+//! with exit code 1, bad usage with 2. Either way `--counters-out` gets the firmware's
+//! counters (every link's dropped frames, the autopilot's refusals, the ticks; see
+//! [`crate::executive::counters`]) as JSON when the loop ends.
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -81,10 +83,19 @@ pub struct Args {
     /// Open no client links (only the simulator link).
     #[arg(long)]
     pub no_clients: bool,
+    /// Write the firmware's counters to FILE when it stops (JSON: each link's parser
+    /// counters, the autopilot's refusals, the executive's ticks).
+    #[arg(long, value_name = "FILE")]
+    pub counters_out: Option<PathBuf>,
     /// Require MAVLink 2 signing on the client links with the key in FILE (64 hexadecimal
     /// characters, a 32-byte key); outgoing client frames are signed.
     #[arg(long, value_name = "FILE")]
     pub signing_key: Option<PathBuf>,
+    /// Lockstep: time every tick on the thread's CPU clock as well as the wall clock, to
+    /// count the ticks whose own work exceeded the period apart from those the OS preempted
+    /// (in --counters-out); two more clock reads per tick.
+    #[arg(long)]
+    pub tick_cpu_time: bool,
     /// No start-up messages.
     #[arg(long)]
     pub quiet: bool,
@@ -264,6 +275,7 @@ pub fn run(args: &Args) -> ExitCode {
         .ok()
         .map(|d| d.as_micros() as u64);
     let mut exec = Executive::new(ap, timing, datagram);
+    exec.measure_tick_cpu(args.tick_cpu_time && timing == Timing::Lockstep);
     for c in clients {
         exec.add_client_link(c);
     }
@@ -286,6 +298,12 @@ pub fn run(args: &Args) -> ExitCode {
             ExitCode::from(1)
         }
     };
+    if let Some(path) = &args.counters_out {
+        if let Err(e) = std::fs::write(path, exec.counters().to_json()) {
+            eprintln!("cbfly-fw: cannot write {}: {e}", path.display());
+            code = ExitCode::from(1);
+        }
+    }
     if signing_key.is_some() {
         eprintln!("cbfly-fw: {}", signing_line(exec.signing()));
     }

@@ -7,7 +7,7 @@
 //! | command | does |
 //! |---|---|
 //! | COMPONENT_ARM_DISARM (400) | p1 = 1 arms after the pre-arm check; p1 = 0 disarms, in the air only with p2 = 21196 |
-//! | NAV_TAKEOFF (22) | climbs to p7 (AMSL; NaN: `MIS_TAKEOFF_ALT` above the ground), then Hold |
+//! | NAV_TAKEOFF (22) | climbs to p7 (AMSL; NaN: `MIS_TAKEOFF_ALT` above the ground; ±Inf, or more than `MIS_TAKEOFF_ALT`'s upper bound above the vehicle: DENIED), then Hold |
 //! | NAV_LAND (21) | AUTO.LAND; disarms on touchdown |
 //! | DO_SET_MODE (176) | p1 bit 0 set: p2 = PX4 main mode, p3 = sub-mode |
 //! | NAV_LOITER_UNLIM (17) | Hold |
@@ -117,7 +117,15 @@ impl Autopilot {
                 }
             }
             mav_cmd::NAV_TAKEOFF => {
-                if self.commander.mode == Mode::Takeoff {
+                // NaN is "the default altitude"; any other altitude must be finite (checked
+                // before a repeat is acknowledged, so a bad one is never ACCEPTED).
+                if !(p7.is_nan() || p7.is_finite()) {
+                    self.event(
+                        cbfly_link::consts::mav_severity::WARNING,
+                        "Takeoff refused: altitude not finite",
+                    );
+                    mav_result::DENIED
+                } else if self.commander.mode == Mode::Takeoff {
                     mav_result::ACCEPTED
                 } else {
                     ok(self.takeoff(Some(p7).filter(|a| a.is_finite())))

@@ -40,6 +40,10 @@ use crate::outbox::Outbox;
 use crate::streams::LinkKind;
 
 pub mod affinity;
+pub mod counters;
+
+/// The most datagrams one client link's socket is read for in one cycle.
+pub const MAX_DATAGRAMS_PER_SERVE: usize = 64;
 pub mod realtime;
 
 /// A client link: its socket, parser and outbox (own sequence numbers).
@@ -104,6 +108,17 @@ pub struct DeadlineStats {
     pub max_compute_us: f64,
     /// Sum of compute times \[µs\] (for the mean).
     pub total_compute_us: f64,
+    /// Lockstep ticks were timed on the thread's CPU clock too
+    /// ([`Executive::measure_tick_cpu`]); the three figures below are measured only then.
+    pub cpu_measured: bool,
+    /// Lockstep ticks whose CPU time exceeded the control period (1 / COM_RATE_HZ): the
+    /// tick's own work overran, whatever the machine did.
+    pub cpu_overruns: u64,
+    /// Lockstep ticks whose wall time exceeded the control period: the overruns plus the
+    /// ticks the OS preempted (a busy or virtual machine).
+    pub wall_overruns: u64,
+    /// Largest CPU time of a lockstep tick \[µs\].
+    pub max_cpu_us: f64,
 }
 
 /// The executive: autopilot, parser and outbox for the simulator link.
@@ -152,6 +167,13 @@ impl Executive {
         self.clients.push(link);
     }
 
+    /// Times every lockstep tick on the thread's CPU clock as well as the wall clock, to tell
+    /// a tick that overran (CPU time above the period) from one the OS preempted (wall time
+    /// above it): two more clock reads per tick (`cbfly-fw --tick-cpu-time`).
+    pub fn measure_tick_cpu(&mut self, on: bool) {
+        self.stats.cpu_measured = on;
+    }
+
     /// The client links.
     pub fn client_links(&self) -> &[ClientLink] {
         &self.clients
@@ -192,22 +214,36 @@ impl Executive {
         for link in clients.iter_mut() {
             link.out.set_key(signing.key(), link_id(link.kind));
             link.out.set_clock(sign_clock);
-            while let Some((n, from)) = link.socket.recv(buf)? {
+            // At most MAX_DATAGRAMS_PER_SERVE a cycle: a client faster than the loop waits in
+            // the socket's buffer (the kernel drops what overflows it) instead of stalling it.
+            for _ in 0..MAX_DATAGRAMS_PER_SERVE {
+                let Some((n, from)) = link.socket.recv(buf)? else {
+                    break;
+                };
                 let ClientLink {
                     kind, parser, out, ..
                 } = link;
+                let mut handled = false;
                 let mut on_frame = |f: &cbfly_link::Frame| {
                     if signing.admit(f, *kind, out) {
+                        handled = true;
                         autopilot.handle(f, *kind, now, out);
                     }
                 };
                 parser.push(&buf[..n], &mut on_frame);
                 parser.end_of_datagram(&mut on_frame);
+                // Only a sender of a frame that was handled becomes one of the link's peers.
+                let from = if handled {
+                    link.socket.admit(from)
+                } else {
+                    from
+                };
                 for chunk in link.out.chunks(MAX_CHUNK) {
                     link.socket.send_to(from, chunk)?;
                 }
                 link.out.clear();
             }
+            autopilot.poll_link(link.kind, now, &mut link.out);
             if ticked {
                 autopilot.stream(link.kind, &mut link.out);
             }
@@ -267,12 +303,14 @@ impl Executive {
                 parser,
                 out,
                 buf,
+                stats,
                 ..
             } = self;
             let mut on_frame = |f: &cbfly_link::Frame, errors: u32| {
                 autopilot.handle(f, LinkKind::Sim, now, out);
                 if lockstep {
                     if let Some(t) = autopilot.take_tick_due() {
+                        let cpu0 = stats.cpu_measured.then(realtime::clock::thread_cpu_ns);
                         let t0 = Instant::now();
                         autopilot.tick(
                             t,
@@ -282,6 +320,11 @@ impl Executive {
                             &|| t0.elapsed().as_secs_f32() * 1e6,
                             out,
                         );
+                        if let Some(cpu0) = cpu0 {
+                            let cpu_ns = realtime::clock::thread_cpu_ns().saturating_sub(cpu0);
+                            let wall_ns = t0.elapsed().as_nanos() as u64;
+                            count_tick_cpu(stats, autopilot, cpu_ns, wall_ns);
+                        }
                         ticks += 1;
                     }
                 }
@@ -360,6 +403,20 @@ impl Executive {
         }
         Ok(())
     }
+}
+
+/// Counts a lockstep tick that took `cpu_ns` of CPU and `wall_ns` of wall time against the
+/// control period.
+fn count_tick_cpu(stats: &mut DeadlineStats, autopilot: &Autopilot, cpu_ns: u64, wall_ns: u64) {
+    let rate_hz = autopilot.params().get(crate::params::Id::COM_RATE_HZ);
+    let period_ns = (1e9 / f64::from(rate_hz)) as u64;
+    if cpu_ns > period_ns {
+        stats.cpu_overruns += 1;
+    }
+    if wall_ns > period_ns {
+        stats.wall_overruns += 1;
+    }
+    stats.max_cpu_us = stats.max_cpu_us.max(cpu_ns as f64 / 1e3);
 }
 
 /// What `--rt` could and could not get.

@@ -46,6 +46,11 @@ impl core::fmt::Display for SetpointError {
 
 /// Largest accepted |acceleration| component \[m/s²\].
 pub const MAX_ABS_ACC_M_S2: f32 = 1.0e3;
+/// Largest accepted |yaw| \[rad\] (about 16 turns: any heading, wrapped or not, but not an
+/// absurd number whose sine is noise).
+pub const MAX_ABS_YAW_RAD: f32 = 100.0;
+/// Largest accepted |yaw rate| \[rad/s\].
+pub const MAX_ABS_YAW_RATE_RAD_S: f32 = 100.0;
 
 fn used(mask: u16, bits: u16) -> bool {
     mask & bits == 0
@@ -87,12 +92,12 @@ pub fn decode(
     let vel = used(mask, tm::VX_IGNORE | tm::VY_IGNORE | tm::VZ_IGNORE);
     let acc = used(mask, tm::AX_IGNORE | tm::AY_IGNORE | tm::AZ_IGNORE);
     let yaw = if used(mask, tm::YAW_IGNORE) {
-        if !m.yaw.is_finite() {
+        if !(m.yaw.is_finite() && m.yaw.abs() <= MAX_ABS_YAW_RAD) {
             return Err(SetpointError::Field("yaw"));
         }
         YawTarget::Heading(m.yaw)
     } else if used(mask, tm::YAW_RATE_IGNORE) {
-        if !(m.yaw_rate.is_finite() && m.yaw_rate.abs() <= 100.0) {
+        if !(m.yaw_rate.is_finite() && m.yaw_rate.abs() <= MAX_ABS_YAW_RATE_RAD_S) {
             return Err(SetpointError::Field("yaw_rate"));
         }
         YawTarget::Rate(m.yaw_rate)

@@ -16,7 +16,7 @@ use cbfly_link::consts::mav_severity as severity;
 use cbfly_link::messages::{ParamRequestRead, ParamSet, ParamValue};
 use cbfly_link::Frame;
 
-use crate::autopilot::{for_us, Autopilot};
+use crate::autopilot::Autopilot;
 use crate::flight::ConfigError;
 use crate::outbox::Outbox;
 use crate::params::{self, Params, SetError};
@@ -115,8 +115,8 @@ impl Autopilot {
         }
     }
 
-    pub(crate) fn on_param_read(&self, m: &ParamRequestRead, out: &mut Outbox) {
-        if !for_us(m.target_system) {
+    pub(crate) fn on_param_read(&mut self, m: &ParamRequestRead, out: &mut Outbox) {
+        if !self.stats.addressed(m.target_system, m.target_component) {
             return;
         }
         let index = if m.param_index >= 0 {
@@ -133,7 +133,7 @@ impl Autopilot {
         let Some(m) = frame.decode::<ParamSet>() else {
             return;
         };
-        if !for_us(m.target_system) {
+        if !self.stats.addressed(m.target_system, m.target_component) {
             return;
         }
         let mut s: heapless::String<50> = heapless::String::new();

@@ -199,7 +199,8 @@ impl StreamTable {
     }
 
     /// SET_MESSAGE_INTERVAL: `interval_us` −1 stops the stream, 0 restores the default, a
-    /// positive value sets it (faster than the tick means every tick).
+    /// positive value up to [`MAX_INTERVAL_US`] sets it (faster than the tick means every
+    /// tick); anything else (NaN, ±Inf, other negatives, longer) is refused.
     pub fn set_interval(
         &mut self,
         link: LinkKind,
@@ -212,7 +213,7 @@ impl StreamTable {
             e.interval_us = 0;
         } else if interval_us == 0.0 {
             e.interval_us = interval_of(s.default_rate_hz(link));
-        } else if interval_us > 0.0 && interval_us.is_finite() {
+        } else if interval_us > 0.0 && interval_us <= MAX_INTERVAL_US {
             e.interval_us = (interval_us as u64).max(1);
         } else {
             return Err(IntervalError::BadInterval);
@@ -230,17 +231,47 @@ impl StreamTable {
             }
             emit(STREAMS[i]);
             e.next_us = if e.next_us == 0 || now_us - e.next_us >= e.interval_us {
-                now_us + e.interval_us
+                now_us.saturating_add(e.interval_us)
             } else {
-                e.next_us + e.interval_us
+                e.next_us.saturating_add(e.interval_us)
             };
         }
     }
 }
 
+/// The longest interval SET_MESSAGE_INTERVAL takes \[µs\]: one hour (longer is "off", which
+/// is −1).
+pub const MAX_INTERVAL_US: f32 = 3.6e9;
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn intervals_that_are_not_finite_negative_or_absurd_are_refused() {
+        let mut t = StreamTable::new(LinkKind::Api);
+        let id = 30; // ATTITUDE
+        let before = t.interval_us(Stream::Attitude);
+        for bad in [
+            f32::NAN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            -2.0,
+            -1e-3,
+            1e30,
+            3.7e9,
+        ] {
+            assert_eq!(
+                t.set_interval(LinkKind::Api, id, bad),
+                Err(IntervalError::BadInterval),
+                "{bad}"
+            );
+            assert_eq!(t.interval_us(Stream::Attitude), before, "{bad}");
+        }
+        // The longest one taken is due once, not every tick (no overflow past it).
+        t.set_interval(LinkKind::Api, id, MAX_INTERVAL_US).unwrap();
+        assert_eq!(count(&mut t, Stream::Attitude, 0, 10_000_000, 1_000), 1);
+    }
 
     fn count(t: &mut StreamTable, s: Stream, from_us: u64, to_us: u64, step_us: u64) -> u32 {
         let mut n = 0;

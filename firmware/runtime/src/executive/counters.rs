@@ -1,0 +1,194 @@
+//! The firmware's counters as one JSON document (docs/reliability.md §2): what every link's
+//! parser dropped ([`LinkStats`]), what the autopilot refused ([`AutopilotStats`]) and the
+//! executive's tick statistics ([`DeadlineStats`]). `cbfly-fw --counters-out FILE` writes it
+//! when the firmware stops; `cbfly-sim sitl` asks for it and folds it into its summary.json
+//! (`sitl.firmware_counters`), so a test or a user sees, from outside, which frames were
+//! dropped on which port and which messages were refused.
+//!
+//! A link's figures are one JSON object ([`LinkCounters`]); a new per-link figure (e.g. the
+//! signing checks' refusals) is one more field of it and one more entry in
+//! [`LinkCounters::to_json`].
+
+use std::fmt::Write as _;
+
+use cbfly_link::LinkStats;
+
+use super::{DeadlineStats, Executive, Timing};
+use crate::autopilot::AutopilotStats;
+use crate::streams::LinkKind;
+
+/// One link's figures.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LinkCounters {
+    /// `sim`, `api` or `gcs`.
+    pub name: &'static str,
+    /// The transport, as it describes itself (`udp:LOCAL -> REMOTE`, ...); `None` for the
+    /// simulator link, which the executive does not own.
+    pub describe: Option<String>,
+    /// What the link's parser accepted and dropped.
+    pub parser: LinkStats,
+}
+
+/// Every counter the firmware keeps, at one moment.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Counters {
+    /// `lockstep` or `realtime`.
+    pub timing: &'static str,
+    /// The simulator link first, then each client link.
+    pub links: Vec<LinkCounters>,
+    /// The autopilot's refusals.
+    pub autopilot: AutopilotStats,
+    /// Ticks and (real time) deadline misses.
+    pub deadline: DeadlineStats,
+}
+
+fn kind_name(k: LinkKind) -> &'static str {
+    match k {
+        LinkKind::Sim => "sim",
+        LinkKind::Api => "api",
+        LinkKind::Gcs => "gcs",
+    }
+}
+
+impl LinkCounters {
+    /// `{"name": .., "describe": .., "parser": {..}}`.
+    pub fn to_json(&self) -> String {
+        let p = &self.parser;
+        let describe = self
+            .describe
+            .as_deref()
+            .map_or_else(|| "null".to_string(), json_string);
+        format!(
+            "{{\"name\": \"{}\", \"describe\": {describe}, \"parser\": {{\"frames\": {}, \
+             \"garbage_bytes\": {}, \"crc_errors\": {}, \"unknown_messages\": {}, \
+             \"bad_headers\": {}, \"truncated\": {}, \"errors\": {}}}}}",
+            self.name,
+            p.frames,
+            p.garbage_bytes,
+            p.crc_errors,
+            p.unknown_messages,
+            p.bad_headers,
+            p.truncated,
+            p.errors()
+        )
+    }
+}
+
+impl Counters {
+    /// The JSON document (format `cbfly-fw counters 1`).
+    pub fn to_json(&self) -> String {
+        let a = &self.autopilot;
+        let d = &self.deadline;
+        let links: Vec<String> = self.links.iter().map(LinkCounters::to_json).collect();
+        let mut s = String::new();
+        let _ = writeln!(s, "{{");
+        let _ = writeln!(s, "  \"format\": \"cbfly-fw counters 1\",");
+        let _ = writeln!(s, "  \"timing\": \"{}\",", self.timing);
+        let _ = writeln!(s, "  \"links\": [\n    {}\n  ],", links.join(",\n    "));
+        let _ = writeln!(
+            s,
+            "  \"autopilot\": {{\"ticks\": {}, \"bad_states\": {}, \"bad_obstacles\": {}, \
+             \"state_losses\": {}, \"bad_setpoints\": {}, \"foreign_frames\": {}, \
+             \"not_for_us\": {}, \"param_lists_dropped\": {}}},",
+            a.ticks,
+            a.bad_states,
+            a.bad_obstacles,
+            a.state_losses,
+            a.bad_setpoints,
+            a.foreign_frames,
+            a.not_for_us,
+            a.param_lists_dropped
+        );
+        // Lockstep has no deadlines: its misses and lateness were not measured.
+        let rt = self.timing == "realtime";
+        let measured = |v: String| if rt { v } else { "null".to_string() };
+        // The lockstep ticks' CPU timing, when it was asked for (`--tick-cpu-time`).
+        let cpu = |v: String| {
+            if d.cpu_measured && !rt {
+                v
+            } else {
+                "null".to_string()
+            }
+        };
+        let mean = (d.ticks > 0).then(|| d.total_compute_us / d.ticks as f64);
+        let _ = writeln!(
+            s,
+            "  \"executive\": {{\"ticks\": {}, \"deadline_misses\": {}, \"max_start_late_us\": {}, \
+             \"max_compute_us\": {}, \"mean_compute_us\": {}, \"cpu_overruns\": {}, \
+             \"wall_overruns\": {}, \"max_cpu_us\": {}}}",
+            d.ticks,
+            measured(d.deadline_misses.to_string()),
+            measured(d.max_start_late_us.to_string()),
+            measured(d.max_compute_us.to_string()),
+            measured(mean.map_or_else(|| "null".to_string(), |m| m.to_string())),
+            cpu(d.cpu_overruns.to_string()),
+            cpu(d.wall_overruns.to_string()),
+            cpu(d.max_cpu_us.to_string())
+        );
+        let _ = writeln!(s, "}}");
+        s
+    }
+}
+
+impl Executive {
+    /// Every counter as it stands (module header).
+    pub fn counters(&self) -> Counters {
+        let mut links = vec![LinkCounters {
+            name: kind_name(LinkKind::Sim),
+            describe: None,
+            parser: self.link_stats(),
+        }];
+        links.extend(self.client_links().iter().map(|c| LinkCounters {
+            name: kind_name(c.kind),
+            describe: Some(c.describe().to_string()),
+            parser: c.stats(),
+        }));
+        Counters {
+            timing: match self.timing {
+                Timing::Lockstep => "lockstep",
+                Timing::RealTime => "realtime",
+            },
+            links,
+            autopilot: self.autopilot.stats(),
+            deadline: self.deadline_stats(),
+        }
+    }
+}
+
+fn json_string(text: &str) -> String {
+    let mut s = String::with_capacity(text.len() + 2);
+    s.push('"');
+    for c in text.chars() {
+        match c {
+            '"' => s.push_str("\\\""),
+            '\\' => s.push_str("\\\\"),
+            c if u32::from(c) < 0x20 => {
+                let _ = write!(s, "\\u{:04x}", u32::from(c));
+            }
+            c => s.push(c),
+        }
+    }
+    s.push('"');
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::autopilot::Autopilot;
+
+    #[test]
+    fn the_document_names_every_link_and_counter() {
+        let mut e = Executive::new(Autopilot::new(), Timing::Lockstep, true);
+        e.autopilot.stats.bad_setpoints = 3;
+        let c = e.counters();
+        assert_eq!(c.links.len(), 1);
+        let j = c.to_json();
+        assert!(j.contains("\"format\": \"cbfly-fw counters 1\""), "{j}");
+        assert!(j.contains("\"name\": \"sim\", \"describe\": null"), "{j}");
+        assert!(j.contains("\"bad_setpoints\": 3"), "{j}");
+        // Lockstep measures no deadlines.
+        assert!(j.contains("\"deadline_misses\": null"), "{j}");
+        assert_eq!(json_string("a\"b\\c\n"), "\"a\\\"b\\\\c\\u000a\"");
+    }
+}
