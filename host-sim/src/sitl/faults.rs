@@ -153,8 +153,8 @@ impl FaultStage {
     pub fn after_sensor(&mut self, k: u64, odo: &Odometry, sensor: &HilSensor, out: &mut Vec<Out>) {
         match self.fault.kind {
             StateFaultKind::Duplicate if self.strikes(k) => {
-                out.push(Out::Odometry(odo.clone()));
-                out.push(Out::Sensor(sensor.clone()));
+                out.push(Out::Odometry(*odo));
+                out.push(Out::Sensor(*sensor));
                 self.injected += 1;
             }
             StateFaultKind::Reorder if self.strikes(k) => {
@@ -167,7 +167,7 @@ impl FaultStage {
             _ => {}
         }
         if self.fault.kind == StateFaultKind::Reorder {
-            self.previous = Some((odo.clone(), sensor.clone()));
+            self.previous = Some((*odo, *sensor));
         }
     }
 

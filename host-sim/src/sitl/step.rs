@@ -202,13 +202,13 @@ impl<'s> Stepper<'s> {
             return link.send(&sensor);
         };
         let mut out = Vec::new();
-        stage.odometry(k, odometry.clone(), &mut out);
+        stage.odometry(k, odometry, &mut out);
         if k.is_multiple_of(self.gps_every) {
             link.send_out(&out)?;
             out.clear();
             link.send(&sensors::hil_gps(&st, home))?;
         }
-        out.push(Out::Sensor(sensor.clone()));
+        out.push(Out::Sensor(sensor));
         stage.after_sensor(k, &odometry, &sensor, &mut out);
         link.send_out(&out)
     }
