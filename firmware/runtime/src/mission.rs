@@ -8,8 +8,14 @@
 //! lat/lon degE7, frames 0, 3, 5, 6) become obstacles; a return point (5000) is accepted and
 //! ignored; other fence items (polygons, inclusion circles) are refused with
 //! MAV_MISSION_UNSUPPORTED, since the barrier has no inside-of-region form yet. A bad item ends
-//! the transfer with an error ACK and leaves the fence as it was. An upload that stops
-//! half-way is re-requested every 0.5 s up to 5 times, then dropped. An upload whose circles
+//! the transfer with an error ACK and leaves the fence as it was (the field it names: param1
+//! for a radius that is not in (0, [`MAX_FENCE_RADIUS_M`]], x for a latitude, y for a
+//! longitude out of range). One upload at a time: another peer's MISSION_COUNT or item
+//! meanwhile gets MAV_MISSION_DENIED and the upload goes on; an item out of order or repeated
+//! is answered with a request for the one expected; an item with no upload started gets
+//! MAV_MISSION_ERROR (unless it repeats the last item of the upload that just ended: its ACK
+//! again). An upload that stops half-way is re-requested every 0.5 s up to 5 times, then
+//! dropped (MAV_MISSION_OPERATION_CANCELLED). An upload whose circles
 //! would hold the vehicle inside one (horizontally closer to its centre than its radius, at
 //! the last state the autopilot gave, [`FenceServer::set_vehicle`]) is refused with
 //! MAV_MISSION_DENIED and the old fence stays: a keep-out cylinder around the vehicle has no
@@ -32,6 +38,9 @@ pub const MISSION_TYPE_FENCE: u8 = mav_mission_type::FENCE;
 pub const CMD_FENCE_RETURN_POINT: u16 = mav_cmd::NAV_FENCE_RETURN_POINT;
 /// MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION.
 pub const CMD_FENCE_CIRCLE_EXCLUSION: u16 = mav_cmd::NAV_FENCE_CIRCLE_EXCLUSION;
+/// The largest exclusion circle taken \[m\]: the reference's own bound on positions (a
+/// larger one is refused with MAV_MISSION_INVALID_PARAM1, as a NaN or non-positive one).
+pub const MAX_FENCE_RADIUS_M: f32 = cbfly_core::reference::prefilter::MAX_ABS_POS_M as f32;
 
 /// Who is uploading.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -60,6 +69,8 @@ pub struct FenceServer {
     upload: Option<Upload>,
     vehicle_ned_m: Option<Vector3<f32>>,
     refused_inside: Option<u16>,
+    /// The last upload's end: who, its last item's seq, the MISSION_ACK result.
+    last_ack: Option<(Peer, u16, u8)>,
 }
 
 /// A fence change to apply: the exclusion circles (centre NED, radius m).
@@ -77,7 +88,19 @@ impl FenceServer {
             upload: None,
             vehicle_ned_m: None,
             refused_inside: None,
+            last_ack: None,
         }
+    }
+
+    /// Who is uploading, if an upload is in progress.
+    pub fn uploading(&self) -> Option<Peer> {
+        self.upload.as_ref().map(|u| u.peer)
+    }
+
+    /// Whether an upload of another peer's is in progress (one transfer at a time, as PX4
+    /// serves it: the other peer is told DENIED and the transfer goes on).
+    fn busy_with_other(&self, peer: Peer) -> bool {
+        self.upload.as_ref().is_some_and(|u| u.peer != peer)
     }
 
     /// The vehicle's position (local NED) uploads are checked against; `None`: not known.
@@ -125,6 +148,10 @@ impl FenceServer {
             Self::ack(out, peer, m.mission_type, result::UNSUPPORTED);
             return None;
         }
+        if self.busy_with_other(peer) {
+            Self::ack(out, peer, m.mission_type, result::DENIED);
+            return None;
+        }
         if m.count as usize > MAX_OBSTACLES {
             Self::ack(out, peer, m.mission_type, result::NO_SPACE);
             return None;
@@ -157,21 +184,32 @@ impl FenceServer {
         out: &mut Outbox,
     ) -> Option<Circles> {
         if m.mission_type != MISSION_TYPE_FENCE {
+            Self::ack(out, peer, m.mission_type, result::UNSUPPORTED);
             return None;
         }
-        let up = self.upload.as_mut()?;
-        if up.peer != peer {
+        if self.busy_with_other(peer) {
+            Self::ack(out, peer, MISSION_TYPE_FENCE, result::DENIED);
             return None;
         }
+        let Some(up) = self.upload.as_mut() else {
+            // No upload of this peer's in progress: the repeat of a finished upload's last
+            // item (our ACK was lost) gets that ACK again, anything else an error.
+            let code = match self.last_ack {
+                Some((p, seq, code)) if p == peer && seq == m.seq => code,
+                _ => result::ERROR,
+            };
+            Self::ack(out, peer, MISSION_TYPE_FENCE, code);
+            return None;
+        };
         if m.seq != up.next {
-            // A repeat of an item already taken (our request crossed it): ask again.
-            if m.seq < up.next {
-                Self::request(out, peer, up.next);
-            }
+            // A repeat of an item already taken (our request crossed it), or one out of
+            // order: ask for the one expected.
+            Self::request(out, peer, up.next);
             return None;
         }
         if let Err(code) = self.check(m) {
             self.upload = None;
+            self.last_ack = Some((peer, m.seq, code));
             Self::ack(out, peer, MISSION_TYPE_FENCE, code);
             return None;
         }
@@ -187,10 +225,12 @@ impl FenceServer {
         let up = self.upload.take()?;
         if let Some(seq) = self.holding_vehicle(&up.items) {
             self.refused_inside = Some(seq);
+            self.last_ack = Some((peer, m.seq, result::DENIED));
             Self::ack(out, peer, MISSION_TYPE_FENCE, result::DENIED);
             return None;
         }
         self.items = up.items;
+        self.last_ack = Some((peer, m.seq, result::ACCEPTED));
         Self::ack(out, peer, MISSION_TYPE_FENCE, result::ACCEPTED);
         Some(self.circles())
     }
@@ -231,12 +271,14 @@ impl FenceServer {
                 ) {
                     return Err(result::UNSUPPORTED_FRAME);
                 }
-                if !(m.param1.is_finite() && m.param1 > 0.0) {
+                if !(m.param1 > 0.0 && m.param1 <= MAX_FENCE_RADIUS_M) {
                     return Err(result::INVALID_PARAM1);
                 }
-                let lat = e7_to_deg(m.x);
-                if !(lat.abs() < 90.0) || m.y.unsigned_abs() > 1_800_000_000 {
+                if !(e7_to_deg(m.x).abs() < 90.0) {
                     return Err(result::INVALID_PARAM5_X);
+                }
+                if m.y.unsigned_abs() > 1_800_000_000 {
+                    return Err(result::INVALID_PARAM6_Y);
                 }
                 Ok(())
             }
@@ -368,9 +410,10 @@ mod tests {
         assert!(f.on_count(&count(2), A, 0, &mut out).is_none());
         let r = frames(&mut out)[0].decode::<MissionRequestInt>().unwrap();
         assert_eq!((r.seq, r.target_system), (0, 245));
-        // Another client's item is ignored.
+        // Another client's item is refused (to it), and A's upload goes on.
         assert!(f.on_item(&circle(0, 9.0), B, 0, &mut out).is_none());
-        assert!(frames(&mut out).is_empty());
+        let ack = frames(&mut out)[0].decode::<MissionAck>().unwrap();
+        assert_eq!((ack.type_, ack.target_system), (result::DENIED, 255));
         assert!(f.on_item(&circle(0, 1.0), A, 0, &mut out).is_none());
         assert_eq!(
             frames(&mut out)[0]
@@ -387,6 +430,49 @@ mod tests {
         let ack = frames(&mut out)[0].decode::<MissionAck>().unwrap();
         assert_eq!(ack.type_, result::ACCEPTED);
         assert_eq!(f.items().len(), 2);
+    }
+
+    fn acks(out: &mut Outbox) -> std::vec::Vec<(u8, u8)> {
+        frames(out)
+            .iter()
+            .filter_map(|f| f.decode::<MissionAck>())
+            .map(|a| (a.type_, a.target_system))
+            .collect()
+    }
+
+    #[test]
+    fn misuse_of_the_upload_gets_an_answer_and_leaves_the_fence_alone() {
+        let mut f = server();
+        let mut out = Outbox::default();
+        // No upload started: an item is an error.
+        assert!(f.on_item(&circle(0, 1.0), A, 0, &mut out).is_none());
+        assert_eq!(acks(&mut out), [(result::ERROR, 245)]);
+        // A's upload; B's MISSION_COUNT meanwhile is refused, A's goes on.
+        f.on_count(&count(2), A, 0, &mut out);
+        frames(&mut out);
+        assert!(f.on_count(&count(1), B, 0, &mut out).is_none());
+        assert_eq!(acks(&mut out), [(result::DENIED, 255)]);
+        // Out of order, then a repeat: each answered with a request for the one expected.
+        for (seq, want) in [(1, 0), (0, 1), (0, 1)] {
+            f.on_item(&circle(seq, 1.0), A, 0, &mut out);
+            let r = frames(&mut out)[0].decode::<MissionRequestInt>().unwrap();
+            assert_eq!(r.seq, want, "after item {seq}");
+        }
+        // A radius past the bound names param1; the fence stays empty.
+        assert!(f.on_item(&circle(1, 1e30), A, 0, &mut out).is_none());
+        assert_eq!(acks(&mut out), [(result::INVALID_PARAM1, 245)]);
+        assert!(f.items().is_empty());
+        // The refused item again: the same answer (its ACK was lost), not an error.
+        f.on_item(&circle(1, 1e30), A, 0, &mut out);
+        assert_eq!(acks(&mut out), [(result::INVALID_PARAM1, 245)]);
+        // A longitude out of range names y (x is the latitude).
+        f.on_count(&count(1), A, 0, &mut out);
+        frames(&mut out);
+        let mut bad = circle(0, 1.0);
+        bad.y = i32::MIN;
+        f.on_item(&bad, A, 0, &mut out);
+        assert_eq!(acks(&mut out), [(result::INVALID_PARAM6_Y, 245)]);
+        assert!(f.items().is_empty());
     }
 
     #[test]
