@@ -1,8 +1,10 @@
 //! `cbfly-sim sitl`: the live SITL session ([`crate::sitl::live`]) on the command line. It
 //! starts the firmware and the simulator, prints one `ready` line on stdout once the firmware
 //! is set up, and runs until SIGINT or SIGTERM (a second signal while stopping ends the
-//! process at once, exit 1). On stop it kills and reaps the firmware and writes DIR:
-//! summary.json, trajectory.csv, flight.tlog, run.png, run.svg, as `cbfly-sim run` does. Exit
+//! process at once, exit 1). On stop it stops and reaps the firmware and writes DIR:
+//! summary.json (with the firmware's own counters, `sitl.firmware_counters`, from the
+//! firmware_counters.json it wrote at exit), trajectory.csv, flight.tlog, run.png, run.svg, as
+//! `cbfly-sim run` does. Exit
 //! status 0 when stopped (or after `--duration`), 1 when the firmware failed (outputs written)
 //! or could not be started, 2 on a usage or scenario error.
 
@@ -140,11 +142,17 @@ pub fn main(args: SitlArgs) -> ExitCode {
         duration_s: args.duration,
         exit_on_firmware_loss: args.exit_on_firmware_loss,
         state_fault: args.state_fault,
+        counters_out: None,
     };
     let out = args
         .out
         .clone()
         .unwrap_or_else(|| default_out(scenario.name(), args.instance));
+    // A started firmware's counters, read back into summary.json.
+    let opts = LiveOptions {
+        counters_out: (!external).then(|| out.join("firmware_counters.json")),
+        ..opts
+    };
     if let Err(e) = std::fs::create_dir_all(&out) {
         eprintln!("cbfly-sim: cannot create {}: {e}", out.display());
         return ExitCode::from(1);
@@ -203,7 +211,11 @@ pub fn main(args: SitlArgs) -> ExitCode {
             let _ = writeln!(err, "{line}");
         }
     };
-    let tlog = out.join("flight.tlog");
+    let tlog = if args.no_tlog {
+        PathBuf::from("/dev/null")
+    } else {
+        out.join("flight.tlog")
+    };
     let result = live::run(
         &scenario,
         &opts,
@@ -238,12 +250,16 @@ pub fn main(args: SitlArgs) -> ExitCode {
         Ok(files) => {
             let _ = writeln!(
                 std::io::stdout(),
-                "cbfly-sim sitl: {:.1} s simulated in {:.1} s, {how}; wrote {}, {}, {}",
+                "cbfly-sim sitl: {:.1} s simulated in {:.1} s, {how}; wrote {}, {}{}",
                 run.summary.duration_s,
                 run.summary.wall_time_s,
                 files.summary.display(),
                 files.trajectory.display(),
-                tlog.display()
+                if args.no_tlog {
+                    String::new()
+                } else {
+                    format!(", {}", tlog.display())
+                }
             );
         }
         Err(e) => {

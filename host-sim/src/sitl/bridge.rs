@@ -106,6 +106,7 @@ pub fn run_probed(
         verbose: opts.verbose,
         clients: ClientLinks::None,
         signing_key: None,
+        counters_out: None,
     };
     let conn = connect(opts.link.as_ref(), &opts.firmware, &spawn)?;
     let mut running = conn.running;

@@ -120,6 +120,11 @@ impl Link {
         self.parser.stats().errors()
     }
 
+    /// Datagrams the transport dropped because they did not come from the firmware.
+    pub fn foreign_datagrams(&self) -> u64 {
+        self.t.foreign_datagrams()
+    }
+
     /// Writes out what flight.tlog buffered.
     pub fn flush_tlog(&mut self) -> Result<(), String> {
         self.tlog.flush().map_err(|e| format!("flight.tlog: {e}"))

@@ -27,11 +27,13 @@
 //! - **State faults**: `state_fault` passes the state messages through
 //!   [`super::faults`].
 //! - **Stop**: when the stop flag is set (SIGINT or SIGTERM in the CLI), or after
-//!   `duration_s` of simulated time. The firmware is killed and reaped, the link closed.
+//!   `duration_s` of simulated time. The firmware gets SIGTERM (SIGKILL after
+//!   [`FIRMWARE_STOP_GRACE`]) and is reaped, the link closed; the counters it wrote at exit
+//!   (`--counters-out`) go into summary.json as `sitl.firmware_counters` (null when none).
 //! - **Records**: the summary accumulates every tick; the trajectory is kept decimated in
 //!   bounded memory ([`super::history`]), so a flight of any length can be written out.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -126,6 +128,9 @@ pub struct LiveOptions {
     pub exit_on_firmware_loss: bool,
     /// Duplicate, reorder or delay the state messages ([`super::faults`]).
     pub state_fault: Option<StateFault>,
+    /// Where a started firmware writes its counters when it is stopped (`cbfly-fw
+    /// --counters-out`); they are read back into [`LiveRun::firmware_counters`].
+    pub counters_out: Option<PathBuf>,
 }
 
 /// Why the loop ended.
@@ -162,7 +167,16 @@ pub struct LiveRun {
     pub firmware_restarts: u32,
     /// Periods the state-fault stage touched (`None`: no stage).
     pub state_faults_injected: Option<u64>,
+    /// The firmware's own counters (`cbfly-fw --counters-out`: each link's dropped frames,
+    /// the autopilot's refusals), when it wrote them; `None` when not asked for or not
+    /// written (an external firmware, one that was killed).
+    pub firmware_counters: Option<serde_json::Value>,
+    /// Datagrams on the simulator link that did not come from the firmware (dropped; UDP).
+    pub sim_foreign_datagrams: u64,
 }
+
+/// How long a started firmware has to exit after SIGTERM (and write its counters).
+pub const FIRMWARE_STOP_GRACE: Duration = Duration::from_secs(3);
 
 /// Flies `s` live (module header) until `stop` is set. `on_ready` runs once, after the
 /// set-up; `progress` after each step with the simulated time \[s\]. `Err`: the flight
@@ -189,7 +203,12 @@ pub fn run(
         verbose: opts.verbose,
         clients: ClientLinks::Instance(opts.instance),
         signing_key: opts.signing_key.clone(),
+        counters_out: opts.counters_out.clone(),
     };
+    // A file left by an earlier run must not pass for this one's.
+    if let Some(p) = &opts.counters_out {
+        let _ = std::fs::remove_file(p);
+    }
     let conn = connect(Some(&opts.link), &opts.firmware, &spawn)?;
     let firmware_link = conn.firmware_link;
     let mut running = conn.running;
@@ -282,11 +301,18 @@ pub fn run(
     let wall_s = started.elapsed().as_secs_f64();
     let mut report = stepper.report;
     report.sim_link_errors = link.parse_errors();
+    let sim_foreign_datagrams = link.foreign_datagrams();
     let flushed = link.flush_tlog();
-    // The firmware is killed and reaped, the link closed, before the outputs are written.
+    // The firmware is stopped (SIGTERM: it writes its counters) and reaped, the link closed,
+    // before the outputs are written.
+    running.stop(FIRMWARE_STOP_GRACE);
     drop(running);
     drop(link);
     flushed?;
+    let firmware_counters = opts.counters_out.as_ref().and_then(|p| {
+        let text = std::fs::read_to_string(p).ok()?;
+        serde_json::from_str::<serde_json::Value>(&text).ok()
+    });
     Ok(LiveRun {
         summary: acc.finish(wall_s),
         tracked_records: acc.tracked_records(),
@@ -303,6 +329,8 @@ pub fn run(
         armed_ticks,
         firmware_restarts,
         state_faults_injected: stepper.state_faults_injected(),
+        firmware_counters,
+        sim_foreign_datagrams,
     })
 }
 
@@ -414,6 +442,8 @@ impl LiveRun {
                     "firmware_restarts": self.firmware_restarts,
                     "state_fault": opts.state_fault.map(|f| format!("{f:?}")),
                     "state_faults_injected": self.state_faults_injected,
+                    "firmware_counters": self.firmware_counters.clone(),
+                    "sim_foreign_datagrams": self.sim_foreign_datagrams,
                 }),
             );
         }

@@ -7,6 +7,7 @@
 //! target directory can never be flown. The process is killed and reaped when the run ends
 //! ([`Running`]'s `Drop`).
 
+use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -49,6 +50,9 @@ pub struct SpawnArgs {
     pub clients: ClientLinks,
     /// The key file it requires MAVLink 2 signing with on its client links (`--signing-key`).
     pub signing_key: Option<std::path::PathBuf>,
+    /// Where it writes its counters when it stops (`--counters-out`; see
+    /// [`Running::stop`]).
+    pub counters_out: Option<PathBuf>,
 }
 
 /// The command line a started firmware gets after `firmware` (the module header).
@@ -62,6 +66,14 @@ pub fn firmware_args(sim_arg: &str, a: &SpawnArgs) -> Vec<String> {
         ClientLinks::Instance(n) => {
             v.push("--instance".into());
             v.push(n.to_string());
+        }
+    }
+    if let Some(p) = &a.counters_out {
+        v.push("--counters-out".into());
+        v.push(p.display().to_string());
+        // The counters then tell overrun ticks from preempted ones (lockstep).
+        if !a.realtime {
+            v.push("--tick-cpu-time".into());
         }
     }
     if let Some(p) = &a.signing_key {
@@ -148,6 +160,36 @@ impl Running {
         pinned.ok()?;
         affinity::set(0, &[mine]).ok()?;
         Some(Pinned { previous })
+    }
+
+    /// Stops a started firmware process the way a terminal would (SIGTERM), so that it ends
+    /// its loop and writes what it writes at exit (`--counters-out`), and reaps it; SIGKILL
+    /// when it has not exited within `grace`. Returns whether it exited by itself. Other
+    /// kinds are stopped by `Drop` as usual.
+    pub fn stop(&mut self, grace: std::time::Duration) -> bool {
+        let Self::Process(c) = self else {
+            return false;
+        };
+        if let Ok(Some(_)) = c.try_wait() {
+            return true;
+        }
+        let Ok(pid) = libc::pid_t::try_from(c.id()) else {
+            return false;
+        };
+        // SAFETY: kill(2) takes a pid and a signal number and touches no memory of ours; the
+        // pid is our own child's, not yet reaped (try_wait above), so it cannot be reused.
+        #[allow(unsafe_code)]
+        let sent = unsafe { libc::kill(pid, libc::SIGTERM) } == 0;
+        let until = std::time::Instant::now() + grace;
+        while sent && std::time::Instant::now() < until {
+            if let Ok(Some(_)) = c.try_wait() {
+                return true;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
+        let _ = c.kill();
+        let _ = c.wait();
+        false
     }
 
     /// The process id of a started firmware process.
@@ -282,6 +324,7 @@ mod tests {
             verbose: false,
             clients: ClientLinks::None,
             signing_key: None,
+            counters_out: None,
         };
         assert_eq!(
             firmware_args("udp:127.0.0.1:4560", &run),
@@ -292,6 +335,7 @@ mod tests {
             verbose: true,
             clients: ClientLinks::Instance(3),
             signing_key: None,
+            counters_out: Some(PathBuf::from("out/c.json")),
         };
         assert_eq!(
             firmware_args("iceoryx2:cbfly-sitl-3", &sitl),
@@ -300,9 +344,19 @@ mod tests {
                 "iceoryx2:cbfly-sitl-3",
                 "--realtime",
                 "--instance",
-                "3"
+                "3",
+                "--counters-out",
+                "out/c.json"
             ]
         );
+        // In lockstep the counters come with the ticks' CPU timing.
+        let lockstep = SpawnArgs {
+            realtime: false,
+            ..sitl
+        };
+        assert!(firmware_args("iceoryx2:cbfly-sitl-3", &lockstep)
+            .iter()
+            .any(|a| a == "--tick-cpu-time"));
     }
 
     #[test]
@@ -313,6 +367,7 @@ mod tests {
             verbose: false,
             clients: ClientLinks::None,
             signing_key: None,
+            counters_out: None,
         };
         let e = spawn_firmware("udp:127.0.0.1:9", &args).unwrap_err();
         assert!(e.contains("only the cbfly-sim executable"), "{e}");
