@@ -238,6 +238,10 @@ pub struct SitlArgs {
     /// (64 hexadecimal characters; passed on as `cbfly-fw --signing-key FILE`).
     #[arg(long, value_name = "FILE")]
     pub signing_key: Option<PathBuf>,
+    /// Do not write flight.tlog (for long sessions such as a soak: it logs every frame, about
+    /// 0.7 MB per simulated second).
+    #[arg(long)]
+    pub no_tlog: bool,
     /// End with exit 1 when the firmware dies or goes silent, instead of starting it again
     /// (or, external, waiting for it) and going on.
     #[arg(long)]
