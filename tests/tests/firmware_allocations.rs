@@ -2,7 +2,8 @@
 //! executive (decode, commander, reference, controller, mixer, diagnostics, encode, send) on
 //! its own thread, flying Example 4 in lockstep against the real simulator bridge on another
 //! thread, over UDP (zero), over UDP while the client links stream to their remotes and
-//! answer a client that sends setpoints and requests all along (zero), and over iceoryx2
+//! answer a client that sends setpoints and requests all along (zero), the same with MAVLink 2
+//! signing required and the client signing every frame (zero), and over iceoryx2
 //! (one, inside iceoryx2's sample loan). The counting allocator counts per thread, so only the
 //! firmware thread's allocations are measured, over ≥ 10 000 ticks after a warm-up.
 
@@ -10,6 +11,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
+use cbfly_link::signing::SecretKey;
 use cbfly_link::transport::ClientSocket;
 use cbfly_link::transport::{open, Role, TransportSpec};
 use cbfly_runtime::autopilot::Autopilot;
@@ -29,14 +31,36 @@ const MEASURED_TICKS: u32 = 10_000;
 /// `Publisher::loan_uninit` allocates one `Arc` per sample it loans; the firmware sends one
 /// burst per tick).
 fn fly(spec: TransportSpec, sim_spec: TransportSpec, tag: &str, per_tick: usize) {
-    fly_with(spec, sim_spec, tag, per_tick, false)
+    fly_with(spec, sim_spec, tag, per_tick, false, None)
 }
 
+/// The key of the signed variant.
+const KEY: SecretKey = SecretKey::new([0x3c; 32]);
+
 /// A client on the firmware's API link: every 5 ms a setpoint and a REQUEST_MESSAGE, and
-/// whatever the firmware streams read and dropped, until `done`.
-fn client(api: std::net::SocketAddr, listener: std::net::UdpSocket, done: Arc<AtomicBool>) {
+/// whatever the firmware streams read and dropped, until `done`; each frame signed with `key`
+/// (link id 7) when there is one.
+fn client(
+    api: std::net::SocketAddr,
+    listener: std::net::UdpSocket,
+    done: Arc<AtomicBool>,
+    key: Option<SecretKey>,
+) {
     use cbfly_link::messages::{CommandLong, SetPositionTargetLocalNed};
+    use cbfly_link::signing::{sign_in_place, timestamp_from_unix_us};
     use cbfly_link::{encode, Header, MAX_FRAME_LEN};
+    let unix_us = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_micros() as u64;
+    let mut timestamp = timestamp_from_unix_us(unix_us);
+    let mut sign = |f: &mut [u8; MAX_FRAME_LEN], n: usize| match &key {
+        Some(k) => {
+            timestamp += 1;
+            sign_in_place(f, n, k, 7, timestamp).unwrap()
+        }
+        None => n,
+    };
     listener.set_nonblocking(true).unwrap();
     let mut buf = [0u8; 65536];
     let mut f = [0u8; MAX_FRAME_LEN];
@@ -58,6 +82,7 @@ fn client(api: std::net::SocketAddr, listener: std::net::UdpSocket, done: Arc<At
             },
             &mut f,
         );
+        let n = sign(&mut f, n);
         let _ = listener.send_to(&f[..n], api);
         let n = encode(
             h,
@@ -70,6 +95,7 @@ fn client(api: std::net::SocketAddr, listener: std::net::UdpSocket, done: Arc<At
             },
             &mut f,
         );
+        let n = sign(&mut f, n);
         let _ = listener.send_to(&f[..n], api);
         while listener.recv(&mut buf).is_ok() {}
         std::thread::sleep(Duration::from_millis(5));
@@ -82,6 +108,7 @@ fn fly_with(
     tag: &str,
     per_tick: usize,
     clients: bool,
+    key: Option<SecretKey>,
 ) {
     let scenario_path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../host-sim/scenarios/example4-quadrotor-dfl.toml");
@@ -101,7 +128,7 @@ fn fly_with(
         let api_addr = api.local_addr().unwrap();
         let d = done.clone();
         client_thread = Some(std::thread::spawn(move || {
-            client(api_addr, api_listener, d);
+            client(api_addr, api_listener, d, key);
             drop(gcs_listener);
         }));
         (api, gcs)
@@ -113,6 +140,7 @@ fn fly_with(
             exec.add_client_link(ClientLink::new(LinkKind::Api, api));
             exec.add_client_link(ClientLink::new(LinkKind::Gcs, gcs));
         }
+        exec.set_signing_key(key);
         let mut ticks = 0u32;
         while ticks < WARM_UP_TICKS {
             ticks += exec
@@ -132,7 +160,7 @@ fn fly_with(
             exec.lockstep_once(link.as_mut(), Duration::from_millis(5))
                 .unwrap();
         }
-        (allocs, measured)
+        (allocs, measured, exec.signing().stats())
     });
     let tlog = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("alloc-{tag}.tlog"));
     let opts = SitlOptions {
@@ -144,12 +172,18 @@ fn fly_with(
     };
     let run = bridge::run(&scenario, &opts, &tlog, &mut |_| {}).unwrap();
     done.store(true, Ordering::Relaxed);
-    let (allocs, measured) = fw.join().unwrap();
+    let (allocs, measured, signing) = fw.join().unwrap();
     if let Some(t) = client_thread {
         t.join().unwrap();
     }
     assert!(run.error.is_none(), "{tag}: {:?}", run.error);
     assert!(measured >= MEASURED_TICKS);
+    if key.is_some() {
+        // The signed client's frames were verified and accepted, none refused (it sends two
+        // frames every 5 ms for as long as the run lasts; 100 is a floor).
+        assert!(signing.accepted_signed >= 100, "{tag}: {signing:?}");
+        assert_eq!(signing.refused(), 0, "{tag}: {signing:?}");
+    }
     // One send per tick, plus the 1 Hz heartbeat's own sends (at most one per 500 ticks here).
     let budget = per_tick * (measured as usize + measured as usize / 500 + 2);
     assert!(
@@ -177,7 +211,18 @@ fn firmware_tick_with_client_links_serving_a_client_allocates_nothing() {
         .unwrap()
         .port();
     let spec: TransportSpec = format!("udp:127.0.0.1:{port}").parse().unwrap();
-    fly_with(spec.clone(), spec, "udp+clients", 0, true);
+    fly_with(spec.clone(), spec, "udp+clients", 0, true, None);
+}
+
+#[test]
+fn firmware_tick_with_signed_client_links_allocates_nothing() {
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let spec: TransportSpec = format!("udp:127.0.0.1:{port}").parse().unwrap();
+    fly_with(spec.clone(), spec, "udp+signed clients", 0, true, Some(KEY));
 }
 
 #[test]
