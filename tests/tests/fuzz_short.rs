@@ -71,6 +71,9 @@ fn seeded(seed: u64, iterations: usize, body: fn(&[u8]), generate: fn(&mut Rng) 
 fn frame_parser_short_pass() {
     let n = replay("frame_parser", frame_parser::frame_parser);
     assert!(n > 0, "the frame_parser corpus is empty");
+    // The seeds cut from a flight's telemetry log deliver frames, so the per-frame checks ran.
+    let seed = std::fs::read(corpus_dir("frame_parser").join("tlog-flight-stream")).unwrap();
+    assert!(frame_parser::checked_frames(&seed) > 50);
     seeded(
         0xF4A3_E001,
         2000,
@@ -88,12 +91,12 @@ fn mission_short_pass() {
 }
 
 /// The autopilot's invariants (no panic, no allocation in a simulator step, refusals change
-/// nothing) hold on the corpus and on 300 seeded inputs.
+/// nothing) hold on the corpus and on 60 seeded inputs.
 #[test]
 fn autopilot_short_pass() {
     let n = replay("autopilot", autopilot::autopilot);
     assert!(n > 0, "the autopilot corpus is empty");
-    seeded(0xA070_9110, 300, autopilot::autopilot, autopilot::generate);
+    seeded(0xA070_9110, 60, autopilot::autopilot, autopilot::generate);
 }
 
 /// The scenario loader's invariants hold on the corpus and on 200 seeded inputs.

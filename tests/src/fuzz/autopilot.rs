@@ -232,7 +232,7 @@ pub fn autopilot(data: &[u8]) {
             break;
         }
         let op = input.u8();
-        if op % 4 == 0 {
+        if op.is_multiple_of(4) {
             let dt = match input.u8() % 8 {
                 0 => input.u16() as u64,
                 1 => 0,
@@ -247,7 +247,7 @@ pub fn autopilot(data: &[u8]) {
                 rig.sim_us.saturating_add(dt)
             };
             rig.mono_us = rig.mono_us.saturating_add(dt.min(10_000_000));
-            let odometry = if input.u8() % 4 == 0 {
+            let odometry = if input.u8().is_multiple_of(4) {
                 let mut o: Odometry = raw(&mut input);
                 o.time_usec = rig.sim_us;
                 if input.bool() {
@@ -357,7 +357,7 @@ fn message(rig: &mut Rig, input: &mut Input) {
         9 => {
             let mut m: MissionCount = raw(input);
             (m.target_system, m.target_component) = target(input);
-            m.mission_type = if input.u8() % 4 == 0 {
+            m.mission_type = if input.u8().is_multiple_of(4) {
                 m.mission_type
             } else {
                 MISSION_TYPE_FENCE
@@ -372,7 +372,7 @@ fn message(rig: &mut Rig, input: &mut Input) {
         10 | 11 => {
             let mut m: MissionItemInt = raw(input);
             (m.target_system, m.target_component) = target(input);
-            if input.u8() % 4 != 0 {
+            if !input.u8().is_multiple_of(4) {
                 m.mission_type = MISSION_TYPE_FENCE;
                 m.command = CMD_FENCE_CIRCLE_EXCLUSION;
                 m.frame = 6;

@@ -41,6 +41,11 @@ enum Boundary {
 
 /// The target body (see the module header for the input format and the invariants).
 pub fn frame_parser(data: &[u8]) {
+    let _ = checked_frames(data);
+}
+
+/// [`frame_parser`], returning the number of frames delivered (all checked).
+pub fn checked_frames(data: &[u8]) -> usize {
     let mut input = Input::new(data);
     let mut chunked = FrameParser::new();
     let mut whole = FrameParser::new();
@@ -120,6 +125,7 @@ pub fn frame_parser(data: &[u8]) {
         );
         check_reencode(f);
     }
+    got_chunked.len()
 }
 
 fn counters(s: &LinkStats) -> [u32; 6] {

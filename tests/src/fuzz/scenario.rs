@@ -42,7 +42,7 @@ const MAX_MUTATIONS: usize = 8;
 pub fn scenario(data: &[u8]) {
     let mut input = Input::new(data);
     let mode = input.u8();
-    let text = if mode % 2 == 0 {
+    let text = if mode.is_multiple_of(2) {
         String::from_utf8_lossy(input.rest()).into_owned()
     } else {
         let mut table: Table = BUNDLED[(mode / 2) as usize % 4]
