@@ -121,8 +121,22 @@ def main():
                                     source_component=c.OUR_COMPONENT, dialect="common")
         conn.setup_signing(key, sign_outgoing=True, link_id=3)
         sig = conn.mav.signing
+        # The vehicle streams to this client while the script attends to the others: a large
+        # receive buffer keeps the kernel from dropping an answer in the backlog.
+        for opt in (getattr(socket, "SO_RCVBUFFORCE", None), socket.SO_RCVBUF):
+            try:
+                conn.port.setsockopt(socket.SOL_SOCKET, opt, 8 << 20)
+                break
+            except (OSError, TypeError):
+                continue
 
-        def wait(what, mtype, pred=lambda _: True, timeout=3.0, resend=None):
+        def drain(seconds=2.0):
+            """Reads the backlog (what was streamed meanwhile) until the socket is empty."""
+            until = time.monotonic() + seconds
+            while time.monotonic() < until and conn.recv_match(blocking=False) is not None:
+                pass
+
+        def wait(what, mtype, pred=lambda _: True, timeout=10.0, resend=None):
             until = min(deadline, time.monotonic() + timeout)
             next_send = 0.0
             while time.monotonic() < until:
@@ -150,8 +164,11 @@ def main():
                                             PARAM.encode(), value, 9)
             captured = msg.pack(conn.mav)
             conn.write(captured)
+            # A lost echo is asked for again (a new frame, a new timestamp; the same value).
             echo = wait(f"the PARAM_VALUE echo of {PARAM} = {value}", "PARAM_VALUE",
-                        lambda p: p.param_id == PARAM and abs(p.param_value - value) < 1e-6)
+                        lambda p: p.param_id == PARAM and abs(p.param_value - value) < 1e-6,
+                        resend=lambda: conn.mav.param_set_send(
+                            c.VEHICLE_SYSTEM, c.VEHICLE_COMPONENT, PARAM.encode(), value, 9))
             return echo, captured
 
         # 1. The signed client is answered.
@@ -229,12 +246,13 @@ def main():
                  if x.get_type() == "STATUSTEXT"]
         if texts != ["SETUP_SIGNING refused: not signed with the key"]:
             raise AssertionError(f"an unsigned SETUP_SIGNING was answered with {texts}")
+        drain()
         conn.mav.setup_signing_send(c.VEHICLE_SYSTEM, c.VEHICLE_COMPONENT, new_key,
                                     signing_now())
         conn.setup_signing(new_key, sign_outgoing=True, link_id=3)
         sig = conn.mav.signing
         replaced = wait("the STATUSTEXT on the new key", "STATUSTEXT",
-                        lambda t: t.text.startswith("Signing key replaced"))
+                        lambda t: t.text.startswith("Signing key replaced"), timeout=10.0)
         old = Raw(mavlink, api, key, link_id=6)
         old.send(mavlink.MAVLink_param_set_message(
             c.VEHICLE_SYSTEM, c.VEHICLE_COMPONENT, PARAM.encode(), v0 + 3.0, 9))
@@ -243,11 +261,12 @@ def main():
         if got_old or abs(after - vb) > 1e-6:
             raise AssertionError(f"the replaced key was answered ({len(got_old)} datagrams) "
                                  f"or applied ({PARAM} = {after})")
+        drain()
         conn.mav.setup_signing_send(c.VEHICLE_SYSTEM, c.VEHICLE_COMPONENT, bytes(32), 0)
         conn.mav.signing.secret_key = None
         conn.mav.signing.sign_outgoing = False
         off = wait("the STATUSTEXT saying signing is off", "STATUSTEXT",
-                   lambda t: t.text.startswith("Signing off"))
+                   lambda t: t.text.startswith("Signing off"), timeout=10.0)
         plain = Raw(mavlink, api)
         plain.send(mavlink.MAVLink_param_request_read_message(
             c.VEHICLE_SYSTEM, c.VEHICLE_COMPONENT, PARAM.encode(), -1))

@@ -84,12 +84,19 @@ fn python() -> PathBuf {
     py
 }
 
-/// A running sitl; SIGKILLed on drop if still running.
+/// A running sitl; on drop (a failed test) SIGTERMed so that it stops the firmware it
+/// started, SIGKILLed if still running after 5 s.
 struct Sitl(Child);
 
 impl Drop for Sitl {
     fn drop(&mut self) {
         if let Ok(None) = self.0.try_wait() {
+            let pid = self.0.id().to_string();
+            let _ = Command::new("kill").args(["-TERM", &pid]).status();
+            let until = Instant::now() + Duration::from_secs(5);
+            while Instant::now() < until && matches!(self.0.try_wait(), Ok(None)) {
+                std::thread::sleep(Duration::from_millis(50));
+            }
             let _ = self.0.kill();
             let _ = self.0.wait();
         }
@@ -220,6 +227,23 @@ fn pymavlink_signing_against_a_signed_sitl() {
         ),
         "{line}"
     );
+    // The same counters in the firmware's counters document, folded into summary.json.
+    let summary: Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.join("out/summary.json")).expect("summary.json"),
+    )
+    .expect("summary.json parses");
+    let signing = &summary["sitl"]["firmware_counters"]["signing"];
+    for (name, want) in [
+        ("on", Value::Bool(false)),
+        ("unsigned_refused", 4.into()),
+        ("bad_signature", 4.into()),
+        ("replayed", 2.into()),
+        ("setup_key_replaced", 1.into()),
+        ("setup_turned_off", 1.into()),
+        ("setup_refused_unsigned", 1.into()),
+    ] {
+        assert_eq!(signing[name], want, "{name}: {signing}");
+    }
 }
 
 #[test]

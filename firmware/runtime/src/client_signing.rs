@@ -59,6 +59,8 @@ pub struct ClientSigning {
     key: Option<SecretKey>,
     verifier: Verifier,
     setup: SetupStats,
+    /// A key was given at start: the counters count something.
+    required: bool,
 }
 
 fn bump(c: &mut u32) {
@@ -70,8 +72,15 @@ impl ClientSigning {
     pub fn new(key: Option<SecretKey>) -> Self {
         Self {
             key,
+            required: key.is_some(),
             ..Self::default()
         }
+    }
+
+    /// Whether signing was required from the start (a key was given), so that the counters
+    /// were kept; without, nothing was verified and they mean nothing.
+    pub fn was_required(&self) -> bool {
+        self.required
     }
 
     /// The current key (none: signing is off).

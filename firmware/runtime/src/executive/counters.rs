@@ -1,9 +1,11 @@
 //! The firmware's counters as one JSON document (docs/reliability.md §2): what every link's
-//! parser dropped ([`LinkStats`]), what the autopilot refused ([`AutopilotStats`]) and the
-//! executive's tick statistics ([`DeadlineStats`]). `cbfly-fw --counters-out FILE` writes it
-//! when the firmware stops; `cbfly-sim sitl` asks for it and folds it into its summary.json
-//! (`sitl.firmware_counters`), so a test or a user sees, from outside, which frames were
-//! dropped on which port and which messages were refused.
+//! parser dropped ([`LinkStats`]), what the autopilot refused ([`AutopilotStats`]), the
+//! executive's tick statistics ([`DeadlineStats`]) and, with `--signing-key`, the client
+//! links' signing counters (docs/reliability.md §3; `null` without a key, when nothing was
+//! verified). `cbfly-fw --counters-out FILE` writes it when the firmware stops; `cbfly-sim
+//! sitl` asks for it and folds it into its summary.json (`sitl.firmware_counters`), so a test
+//! or a user sees, from outside, which frames were dropped on which port and which messages
+//! were refused.
 //!
 //! A link's figures are one JSON object ([`LinkCounters`]); a new per-link figure (e.g. the
 //! signing checks' refusals) is one more field of it and one more entry in
@@ -11,10 +13,12 @@
 
 use std::fmt::Write as _;
 
+use cbfly_link::signing::SigningStats;
 use cbfly_link::LinkStats;
 
 use super::{DeadlineStats, Executive, Timing};
 use crate::autopilot::AutopilotStats;
+use crate::client_signing::SetupStats;
 use crate::streams::LinkKind;
 
 /// One link's figures.
@@ -40,6 +44,9 @@ pub struct Counters {
     pub autopilot: AutopilotStats,
     /// Ticks and (real time) deadline misses.
     pub deadline: DeadlineStats,
+    /// The client links' signing (one verifier for all): whether it is on now, the
+    /// verifier's and SETUP_SIGNING's counters; `None` when no key was given.
+    pub signing: Option<(bool, SigningStats, SetupStats)>,
 }
 
 fn kind_name(k: LinkKind) -> &'static str {
@@ -125,6 +132,34 @@ impl Counters {
             cpu(d.wall_overruns.to_string()),
             cpu(d.max_cpu_us.to_string())
         );
+        s.truncate(s.trim_end().len());
+        let signing = self.signing.map_or_else(
+            || "null".to_string(),
+            |(on, v, u)| {
+                format!(
+                    "{{\"on\": {on}, \"accepted_signed\": {}, \"accepted_unsigned\": {}, \
+                     \"unsigned_refused\": {}, \"bad_signature\": {}, \"replayed\": {}, \
+                     \"stale_stream\": {}, \"table_full\": {}, \"setup_key_replaced\": {}, \
+                     \"setup_turned_off\": {}, \"setup_refused_no_key\": {}, \
+                     \"setup_refused_unsigned\": {}, \"setup_refused_invalid\": {}, \
+                     \"setup_other_target\": {}}}",
+                    v.accepted_signed,
+                    v.accepted_unsigned,
+                    v.unsigned_refused,
+                    v.bad_signature,
+                    v.replayed,
+                    v.stale_stream,
+                    v.table_full,
+                    u.key_replaced,
+                    u.turned_off,
+                    u.refused_no_key,
+                    u.refused_unsigned,
+                    u.refused_invalid,
+                    u.other_target
+                )
+            },
+        );
+        let _ = writeln!(s, ",\n  \"signing\": {signing}");
         let _ = writeln!(s, "}}");
         s
     }
@@ -151,6 +186,10 @@ impl Executive {
             links,
             autopilot: self.autopilot.stats(),
             deadline: self.deadline_stats(),
+            signing: self.signing().was_required().then(|| {
+                let s = self.signing();
+                (s.key().is_some(), s.stats(), s.setup_stats())
+            }),
         }
     }
 }
@@ -190,5 +229,21 @@ mod tests {
         // Lockstep measures no deadlines.
         assert!(j.contains("\"deadline_misses\": null"), "{j}");
         assert_eq!(json_string("a\"b\\c\n"), "\"a\\\"b\\\\c\\u000a\"");
+        // No key: nothing was verified.
+        assert!(j.contains("\"signing\": null"), "{j}");
+        e.set_signing_key(Some(cbfly_link::signing::SecretKey::new([1; 32])));
+        let j = e.counters().to_json();
+        assert!(
+            j.contains("\"signing\": {\"on\": true, \"accepted_signed\": 0,"),
+            "{j}"
+        );
+        assert!(serde_like_balanced(&j), "{j}");
+    }
+
+    /// Braces and brackets balance (the document stays one JSON object).
+    fn serde_like_balanced(j: &str) -> bool {
+        let opens = j.matches(['{', '[']).count();
+        let closes = j.matches(['}', ']']).count();
+        opens == closes && j.trim_end().ends_with('}')
     }
 }
