@@ -183,11 +183,32 @@ impl Sitl {
 }
 
 impl Drop for Sitl {
+    /// SIGTERM first, so the sitl stops and reaps the firmware it started (a SIGKILLed sitl
+    /// would leave it running, holding the instance's ports); SIGKILL after 10 s.
     fn drop(&mut self) {
         if let Ok(None) = self.child.try_wait() {
+            let pid = self.child.id().to_string();
+            let _ = Command::new("kill").args(["-TERM", &pid]).status();
+            let until = Instant::now() + Duration::from_secs(10);
+            while Instant::now() < until {
+                if let Ok(Some(_)) = self.child.try_wait() {
+                    return;
+                }
+                std::thread::sleep(Duration::from_millis(100));
+            }
             let _ = self.child.kill();
             let _ = self.child.wait();
         }
+    }
+}
+
+/// A process started here, killed and reaped when dropped (also when a test panics).
+struct KillOnDrop(Child);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
     }
 }
 
@@ -404,7 +425,7 @@ fn a_restarted_simulator_finds_the_firmware_disarmed_and_landed() {
     // The firmware started here, on PX4's client ports of the instance: it outlives both
     // simulators.
     let fw_log = std::fs::File::create(log_dir().join("firmware-sim-restart.log")).expect("log");
-    let mut fw = Command::new(&exe)
+    let fw = Command::new(&exe)
         .args(["firmware", "--sim", &format!("udp:127.0.0.1:{port}")])
         .args(["--instance", &instance.to_string()])
         .stdin(Stdio::null())
@@ -412,6 +433,7 @@ fn a_restarted_simulator_finds_the_firmware_disarmed_and_landed() {
         .stderr(fw_log)
         .spawn()
         .expect("the firmware starts");
+    let fw = KillOnDrop(fw);
     let external = ["--firmware", "external"];
     let mut first = Sitl::start(&exe, instance, "sim-restart-1", &external);
     let c = Client::start(
@@ -431,8 +453,7 @@ fn a_restarted_simulator_finds_the_firmware_disarmed_and_landed() {
     let json = c.result(&second.stderr());
     let after = second.stop();
     check_true_clearance("sim-restart-2", &after);
-    let _ = fw.kill();
-    let _ = fw.wait();
+    drop(fw);
     let t = texts(&json);
     assert!(
         t.iter().any(|t| t.starts_with("simulator restarted")),
