@@ -71,6 +71,12 @@ impl ClientLink {
         self.parser.stats()
     }
 
+    /// Frames dropped on sending: the outbox was full, or the socket's buffer (a datagram of
+    /// whole frames, counted once per datagram).
+    pub fn send_drops(&self) -> u64 {
+        u64::from(self.out.dropped()) + self.socket.dropped_sends()
+    }
+
     /// `udp:LOCAL -> REMOTE`.
     pub fn describe(&self) -> &str {
         self.socket.describe()
@@ -119,7 +125,13 @@ pub struct DeadlineStats {
     pub wall_overruns: u64,
     /// Largest CPU time of a lockstep tick \[µs\].
     pub max_cpu_us: f64,
+    /// The simulator times of the first [`OVERRUNS_KEPT`] CPU overruns \[µs\] (the first
+    /// `cpu_overruns.min(OVERRUNS_KEPT)` entries), to find what they coincided with.
+    pub first_cpu_overruns_us: [u64; OVERRUNS_KEPT],
 }
+
+/// How many CPU overruns' times [`DeadlineStats`] keeps.
+pub const OVERRUNS_KEPT: usize = 8;
 
 /// The executive: autopilot, parser and outbox for the simulator link.
 pub struct Executive {
@@ -323,7 +335,7 @@ impl Executive {
                         if let Some(cpu0) = cpu0 {
                             let cpu_ns = realtime::clock::thread_cpu_ns().saturating_sub(cpu0);
                             let wall_ns = t0.elapsed().as_nanos() as u64;
-                            count_tick_cpu(stats, autopilot, cpu_ns, wall_ns);
+                            count_tick_cpu(stats, autopilot, t, cpu_ns, wall_ns);
                         }
                         ticks += 1;
                     }
@@ -405,12 +417,24 @@ impl Executive {
     }
 }
 
-/// Counts a lockstep tick that took `cpu_ns` of CPU and `wall_ns` of wall time against the
-/// control period.
-fn count_tick_cpu(stats: &mut DeadlineStats, autopilot: &Autopilot, cpu_ns: u64, wall_ns: u64) {
+/// Counts the lockstep tick at simulator time `time_us` that took `cpu_ns` of CPU and
+/// `wall_ns` of wall time against the control period.
+fn count_tick_cpu(
+    stats: &mut DeadlineStats,
+    autopilot: &Autopilot,
+    time_us: u64,
+    cpu_ns: u64,
+    wall_ns: u64,
+) {
     let rate_hz = autopilot.params().get(crate::params::Id::COM_RATE_HZ);
     let period_ns = (1e9 / f64::from(rate_hz)) as u64;
     if cpu_ns > period_ns {
+        if let Some(slot) = stats
+            .first_cpu_overruns_us
+            .get_mut(stats.cpu_overruns as usize)
+        {
+            *slot = time_us;
+        }
         stats.cpu_overruns += 1;
     }
     if wall_ns > period_ns {
@@ -477,4 +501,22 @@ pub fn request_realtime(priority: i32, cpu: Option<usize>) -> RtReport {
         }
     }
     r
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_tick_counts_as_an_overrun_by_its_cpu_time_and_as_late_by_its_wall_time() {
+        // COM_RATE_HZ 1 kHz by default: a 1 ms period.
+        let ap = Autopilot::new();
+        let mut stats = DeadlineStats::default();
+        count_tick_cpu(&mut stats, &ap, 5_000_000, 20_000, 2_000_000); // preempted
+        count_tick_cpu(&mut stats, &ap, 5_001_000, 1_500_000, 1_600_000); // overran
+        count_tick_cpu(&mut stats, &ap, 5_002_000, 10_000, 12_000); // on time
+        assert_eq!((stats.cpu_overruns, stats.wall_overruns), (1, 2));
+        assert_eq!(stats.first_cpu_overruns_us[0], 5_001_000);
+        assert_eq!(stats.max_cpu_us, 1500.0);
+    }
 }

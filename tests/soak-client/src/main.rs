@@ -328,8 +328,10 @@ fn main() {
     conn.set_protocol_version(MavlinkVersion::V2);
     let conn: Arc<dyn MavConnection<MavMessage> + Send + Sync> = Arc::new(conn);
 
-    // Receiving thread: decoded frames, or `None` for one the crate could not decode.
-    let (tx, rx) = mpsc::sync_channel::<Option<(MavHeader, MavMessage)>>(4096);
+    // Receiving thread: decoded frames, or `None` for one the crate could not decode. The
+    // queue is unbounded so that the thread always drains the socket: a bounded one would
+    // stop it while the main loop is behind, and the kernel would drop datagrams.
+    let (tx, rx) = mpsc::channel::<Option<(MavHeader, MavMessage)>>();
     let c = Arc::clone(&conn);
     thread::spawn(move || loop {
         if tx.send(c.recv().ok()).is_err() {

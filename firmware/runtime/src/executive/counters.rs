@@ -31,6 +31,9 @@ pub struct LinkCounters {
     pub describe: Option<String>,
     /// What the link's parser accepted and dropped.
     pub parser: LinkStats,
+    /// Frames this side dropped on sending (a full outbox, or a full socket buffer: a
+    /// client not reading); `None` for the simulator link, whose sends block instead.
+    pub send_drops: Option<u64>,
 }
 
 /// Every counter the firmware keeps, at one moment.
@@ -65,10 +68,14 @@ impl LinkCounters {
             .describe
             .as_deref()
             .map_or_else(|| "null".to_string(), json_string);
+        let send_drops = self
+            .send_drops
+            .map_or_else(|| "null".to_string(), |n| n.to_string());
         format!(
             "{{\"name\": \"{}\", \"describe\": {describe}, \"parser\": {{\"frames\": {}, \
              \"garbage_bytes\": {}, \"crc_errors\": {}, \"unknown_messages\": {}, \
-             \"bad_headers\": {}, \"truncated\": {}, \"errors\": {}}}}}",
+             \"bad_headers\": {}, \"truncated\": {}, \"errors\": {}}}, \"send_drops\": \
+             {send_drops}}}",
             self.name,
             p.frames,
             p.garbage_bytes,
@@ -96,7 +103,8 @@ impl Counters {
             s,
             "  \"autopilot\": {{\"ticks\": {}, \"bad_states\": {}, \"bad_obstacles\": {}, \
              \"state_losses\": {}, \"bad_setpoints\": {}, \"foreign_frames\": {}, \
-             \"not_for_us\": {}, \"param_lists_dropped\": {}}},",
+             \"not_for_us\": {}, \"param_lists_dropped\": {}, \"stale_states\": {}, \
+             \"sim_restarts\": {}, \"sim_pauses\": {}}},",
             a.ticks,
             a.bad_states,
             a.bad_obstacles,
@@ -104,7 +112,10 @@ impl Counters {
             a.bad_setpoints,
             a.foreign_frames,
             a.not_for_us,
-            a.param_lists_dropped
+            a.param_lists_dropped,
+            a.stale_states,
+            a.sim_restarts,
+            a.sim_pauses
         );
         // Lockstep has no deadlines: its misses and lateness were not measured.
         let rt = self.timing == "realtime";
@@ -122,7 +133,7 @@ impl Counters {
             s,
             "  \"executive\": {{\"ticks\": {}, \"deadline_misses\": {}, \"max_start_late_us\": {}, \
              \"max_compute_us\": {}, \"mean_compute_us\": {}, \"cpu_overruns\": {}, \
-             \"wall_overruns\": {}, \"max_cpu_us\": {}}}",
+             \"wall_overruns\": {}, \"max_cpu_us\": {}, \"first_cpu_overruns_s\": {}}}",
             d.ticks,
             measured(d.deadline_misses.to_string()),
             measured(d.max_start_late_us.to_string()),
@@ -130,7 +141,8 @@ impl Counters {
             measured(mean.map_or_else(|| "null".to_string(), |m| m.to_string())),
             cpu(d.cpu_overruns.to_string()),
             cpu(d.wall_overruns.to_string()),
-            cpu(d.max_cpu_us.to_string())
+            cpu(d.max_cpu_us.to_string()),
+            cpu(first_overruns(d))
         );
         s.truncate(s.trim_end().len());
         let signing = self.signing.map_or_else(
@@ -165,6 +177,16 @@ impl Counters {
     }
 }
 
+/// The simulator times of the first CPU overruns kept, as a JSON array of seconds.
+fn first_overruns(d: &DeadlineStats) -> String {
+    let kept = (d.cpu_overruns as usize).min(d.first_cpu_overruns_us.len());
+    let times: Vec<String> = d.first_cpu_overruns_us[..kept]
+        .iter()
+        .map(|&t| (t as f64 / 1e6).to_string())
+        .collect();
+    format!("[{}]", times.join(", "))
+}
+
 impl Executive {
     /// Every counter as it stands (module header).
     pub fn counters(&self) -> Counters {
@@ -172,11 +194,13 @@ impl Executive {
             name: kind_name(LinkKind::Sim),
             describe: None,
             parser: self.link_stats(),
+            send_drops: None,
         }];
         links.extend(self.client_links().iter().map(|c| LinkCounters {
             name: kind_name(c.kind),
             describe: Some(c.describe().to_string()),
             parser: c.stats(),
+            send_drops: Some(c.send_drops()),
         }));
         Counters {
             timing: match self.timing {
