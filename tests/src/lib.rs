@@ -8,7 +8,10 @@
 //!   generator, for the codec cross-checks against pymavlink and the `mavlink` crate.
 //! - [`fuzz`]: the fuzz target bodies, run by cargo-fuzz (`tests/fuzz/`) and by the stable
 //!   short pass (`tests/fuzz_short.rs`).
+//! - [`harness`]: what the tests that start real processes share (the workspace, the release
+//!   `cbfly-sim`, the clients' Python).
 
 pub mod alloc_counter;
 pub mod fields;
 pub mod fuzz;
+pub mod harness;

@@ -23,6 +23,7 @@ use std::sync::mpsc;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
+use cbfly_tests::harness::{python, release_cbfly_sim, tail, workspace_root};
 use serde_json::Value;
 
 const READY_TIMEOUT: Duration = Duration::from_secs(90);
@@ -35,58 +36,10 @@ const SPHERE_RADIUS_M: f64 = 0.5;
 /// One sitl at a time.
 static SERIAL: Mutex<()> = Mutex::new(());
 
-fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .expect("tests/ has a parent")
-        .to_path_buf()
-}
-
 fn log_dir() -> PathBuf {
     let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("faults_in_flight");
     std::fs::create_dir_all(&d).expect("log dir");
     d
-}
-
-/// `cbfly-sim`, built in release in this test's target directory (paced by the wall clock:
-/// a debug firmware cannot keep up).
-fn sim_exe() -> PathBuf {
-    let exe = std::env::current_exe().expect("test executable");
-    let target_dir = exe
-        .parent()
-        .and_then(Path::parent)
-        .and_then(Path::parent)
-        .expect("target/<profile>/deps/<test>")
-        .to_path_buf();
-    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-    let status = Command::new(cargo)
-        .args([
-            "build",
-            "--quiet",
-            "--release",
-            "-p",
-            "cbfly-sim",
-            "--bin",
-            "cbfly-sim",
-        ])
-        .current_dir(workspace_root())
-        .env("CARGO_TARGET_DIR", &target_dir)
-        .status()
-        .expect("cargo build runs");
-    assert!(status.success(), "cargo build -p cbfly-sim failed");
-    target_dir.join("release/cbfly-sim")
-}
-
-fn python() -> PathBuf {
-    let py = std::env::var_os("CBFLY_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| workspace_root().join(".venv/bin/python"));
-    assert!(
-        py.exists(),
-        "no Python at {} (CBFLY_PYTHON unset or wrong): run scripts/setup-python",
-        py.display()
-    );
-    py
 }
 
 /// A running `cbfly-sim sitl`; SIGKILLed on drop if still running.
@@ -212,14 +165,9 @@ impl Drop for KillOnDrop {
     }
 }
 
-fn tail(s: &str, n: usize) -> String {
-    let lines: Vec<&str> = s.lines().collect();
-    lines[lines.len().saturating_sub(n)..].join("\n")
-}
-
 /// The client's command for `fault` on `instance`, told the sitl's pid.
 fn client(instance: u16, fault: &str, sitl_pid: u32) -> Command {
-    let mut cmd = Command::new(python());
+    let mut cmd = Command::new(python("CBFLY_PYTHON", ".venv"));
     cmd.arg(workspace_root().join("tests/interop/faults_in_flight.py"))
         .args(["--instance", &instance.to_string()])
         .args(["--timeout", &CLIENT_TIMEOUT_S.to_string()])
@@ -329,7 +277,7 @@ fn check_true_clearance(name: &str, summary: &Value) {
 /// Flies `fault` against a sitl started with `extra`; the client's JSON and summary.json.
 fn fly(instance: u16, fault: &str, tag: &str, extra: &[&str]) -> (Value, Value) {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let exe = sim_exe();
+    let exe = release_cbfly_sim();
     let sitl = Sitl::start(&exe, instance, tag, extra);
     let c = Client::start(client(instance, fault, sitl.child.id()), tag);
     let json = c.result(&sitl.stderr());
@@ -419,7 +367,7 @@ fn a_fence_around_the_vehicle_is_refused_and_it_stays_put() {
 #[test]
 fn a_restarted_simulator_finds_the_firmware_disarmed_and_landed() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let exe = sim_exe();
+    let exe = release_cbfly_sim();
     let instance = 227u16;
     let port = 4560 + instance;
     // The firmware started here, on PX4's client ports of the instance: it outlives both

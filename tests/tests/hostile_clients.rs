@@ -20,6 +20,7 @@ use std::sync::mpsc;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
+use cbfly_tests::harness::{python, release_cbfly_sim, workspace_root};
 use serde_json::Value;
 
 const READY_TIMEOUT: Duration = Duration::from_secs(90);
@@ -30,52 +31,12 @@ const STOP_TIMEOUT: Duration = Duration::from_secs(20);
 
 static SERIAL: Mutex<()> = Mutex::new(());
 
-fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .expect("tests/ has a parent")
-        .to_path_buf()
-}
-
 fn run_dir(name: &str) -> PathBuf {
     let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
         .join("hostile_clients")
         .join(name);
     std::fs::create_dir_all(&d).expect("run dir");
     d
-}
-
-/// `cbfly-sim` built in release in this test's target directory.
-fn sitl_exe() -> PathBuf {
-    let exe = std::env::current_exe().expect("test executable");
-    let target_dir = exe
-        .parent()
-        .and_then(Path::parent)
-        .and_then(Path::parent)
-        .expect("target/<profile>/deps/<test>")
-        .to_path_buf();
-    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-    let status = Command::new(cargo)
-        .args(["build", "--quiet", "--release", "-p", "cbfly-sim"])
-        .args(["--bin", "cbfly-sim"])
-        .current_dir(workspace_root())
-        .env("CARGO_TARGET_DIR", &target_dir)
-        .status()
-        .expect("cargo build runs");
-    assert!(status.success(), "cargo build -p cbfly-sim failed");
-    target_dir.join("release/cbfly-sim")
-}
-
-fn python() -> PathBuf {
-    let py = std::env::var_os("CBFLY_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| workspace_root().join(".venv/bin/python"));
-    assert!(
-        py.exists(),
-        "no Python at {} (CBFLY_PYTHON unset or wrong): run scripts/setup-python",
-        py.display()
-    );
-    py
 }
 
 /// A running sitl, SIGKILLed on drop if still running.
@@ -88,7 +49,7 @@ impl Sitl {
     fn start(instance: u16, extra: &[&str], out: &Path) -> Sitl {
         let log = out.join("sitl.log");
         let err = std::fs::File::create(&log).expect("sitl log");
-        let mut child = Command::new(sitl_exe())
+        let mut child = Command::new(release_cbfly_sim())
             .arg("sitl")
             .args(["--instance", &instance.to_string(), "--speed", "2"])
             .args(extra)
@@ -169,7 +130,7 @@ fn attack(instance: u16, sitl_args: &[&str], args: &[String]) -> (Value, Value) 
     let out = run_dir(&format!("instance-{instance}"));
     let _ = std::fs::remove_file(out.join("summary.json"));
     let sitl = Sitl::start(instance, sitl_args, &out);
-    let mut child = Command::new(python())
+    let mut child = Command::new(python("CBFLY_PYTHON", ".venv"))
         .arg(workspace_root().join("tests/interop/hostile_clients.py"))
         .args(["--instance", &instance.to_string()])
         .args(["--timeout", &CLIENT_TIMEOUT_S.to_string()])

@@ -31,6 +31,7 @@ use std::sync::mpsc;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
+use cbfly_tests::harness::{cargo_bin, python, tail, workspace_root};
 use serde_json::Value;
 
 /// How long the sitl may take to print `ready`.
@@ -44,64 +45,10 @@ const STOP_TIMEOUT: Duration = Duration::from_secs(20);
 /// One sitl at a time.
 static SERIAL: Mutex<()> = Mutex::new(());
 
-fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .expect("tests/ has a parent")
-        .to_path_buf()
-}
-
 fn log_dir() -> PathBuf {
     let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("interop_clients");
     std::fs::create_dir_all(&d).expect("log dir");
     d
-}
-
-/// Builds `bin` of `package` (in the release profile when `release`, else in this test's
-/// profile) in this test's target directory, and returns its path.
-fn cargo_bin(package: &str, bin: &str, release: bool) -> PathBuf {
-    let exe = std::env::current_exe().expect("test executable");
-    // target/<profile>/deps/<test>
-    let profile_dir = exe
-        .parent()
-        .and_then(Path::parent)
-        .expect("target/<profile>/deps/<test>")
-        .to_path_buf();
-    let target_dir = profile_dir.parent().expect("target/").to_path_buf();
-    let release = release || profile_dir.file_name().is_some_and(|n| n == "release");
-    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-    let mut cmd = Command::new(cargo);
-    cmd.args(["build", "--quiet", "-p", package, "--bin", bin])
-        .current_dir(workspace_root())
-        .env("CARGO_TARGET_DIR", &target_dir);
-    if release {
-        cmd.arg("--release");
-    }
-    let status = cmd.status().expect("cargo build runs");
-    assert!(
-        status.success(),
-        "cargo build -p {package} --bin {bin} failed"
-    );
-    let dir = if release {
-        target_dir.join("release")
-    } else {
-        profile_dir
-    };
-    let path = dir.join(bin);
-    assert!(path.exists(), "{} missing after the build", path.display());
-    path
-}
-
-fn python(var: &str, venv: &str) -> PathBuf {
-    let py = std::env::var_os(var)
-        .map(PathBuf::from)
-        .unwrap_or_else(|| workspace_root().join(venv).join("bin/python"));
-    assert!(
-        py.exists(),
-        "no Python at {} ({var} unset or wrong): run scripts/setup-python",
-        py.display()
-    );
-    py
 }
 
 /// A running `cbfly-sim sitl`; SIGKILLed on drop if still running.
@@ -327,11 +274,6 @@ fn fly(instance: u16, name: &str, mut client: Command) -> Value {
     );
     eprintln!("{name}: {json}; sitl exit {sitl_status:?}");
     json
-}
-
-fn tail(s: &str, n: usize) -> String {
-    let lines: Vec<&str> = s.lines().collect();
-    lines[lines.len().saturating_sub(n)..].join("\n")
 }
 
 fn script(py: &Path, name: &str, instance: u16) -> Command {

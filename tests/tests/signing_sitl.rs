@@ -15,6 +15,7 @@ use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
+use cbfly_tests::harness::{python, release_cbfly_sim, workspace_root};
 use serde_json::Value;
 
 /// How long the sitl may take to print `ready`.
@@ -28,60 +29,10 @@ const INSTANCE: u16 = 230;
 /// The test key.
 const KEY_HEX: &str = "8f1e2d3c4b5a69788796a5b4c3d2e1f00f1e2d3c4b5a69788796a5b4c3d2e1f0";
 
-fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .expect("tests/ has a parent")
-        .to_path_buf()
-}
-
 fn tmp_dir() -> PathBuf {
     let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("signing_sitl");
     std::fs::create_dir_all(&d).expect("temporary dir");
     d
-}
-
-/// The release `cbfly-sim`, built in this test's target directory.
-fn cbfly_sim() -> PathBuf {
-    let exe = std::env::current_exe().expect("test executable");
-    let target_dir = exe
-        .parent()
-        .and_then(Path::parent)
-        .and_then(Path::parent)
-        .expect("target/<profile>/deps/<test>")
-        .to_path_buf();
-    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-    let status = Command::new(cargo)
-        .args([
-            "build",
-            "--quiet",
-            "--release",
-            "-p",
-            "cbfly-sim",
-            "--bin",
-            "cbfly-sim",
-        ])
-        .current_dir(workspace_root())
-        .env("CARGO_TARGET_DIR", &target_dir)
-        .status()
-        .expect("cargo build runs");
-    assert!(
-        status.success(),
-        "cargo build --release -p cbfly-sim failed"
-    );
-    target_dir.join("release/cbfly-sim")
-}
-
-fn python() -> PathBuf {
-    let py = std::env::var_os("CBFLY_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| workspace_root().join(".venv/bin/python"));
-    assert!(
-        py.exists(),
-        "no Python at {} (CBFLY_PYTHON unset or wrong): run scripts/setup-python",
-        py.display()
-    );
-    py
 }
 
 /// A running sitl; on drop (a failed test) SIGTERMed so that it stops the firmware it
@@ -111,7 +62,7 @@ fn tail(path: &Path, n: usize) -> String {
 
 #[test]
 fn pymavlink_signing_against_a_signed_sitl() {
-    let exe = cbfly_sim();
+    let exe = release_cbfly_sim();
     let dir = tmp_dir();
     let key = dir.join("key.hex");
     std::fs::write(&key, format!("{KEY_HEX}\n")).expect("key file");
@@ -155,7 +106,7 @@ fn pymavlink_signing_against_a_signed_sitl() {
     std::thread::spawn(move || for _ in rx {});
 
     let client_log = dir.join("client.log");
-    let mut client = Command::new(python())
+    let mut client = Command::new(python("CBFLY_PYTHON", ".venv"))
         .arg(workspace_root().join("tests/interop/signing.py"))
         .args(["--instance", &INSTANCE.to_string()])
         .args(["--timeout", &CLIENT_TIMEOUT_S.to_string()])
@@ -248,7 +199,7 @@ fn pymavlink_signing_against_a_signed_sitl() {
 
 #[test]
 fn bad_key_files_are_refused_naming_the_file() {
-    let exe = cbfly_sim();
+    let exe = release_cbfly_sim();
     let dir = tmp_dir();
     let short = dir.join("short.hex");
     std::fs::write(&short, "0123abcd\n").expect("write");
