@@ -16,6 +16,7 @@ use std::fmt::Write as _;
 use cbfly_link::signing::SigningStats;
 use cbfly_link::LinkStats;
 
+use super::realtime::log::json_string;
 use super::{DeadlineStats, Executive, Timing};
 use crate::autopilot::AutopilotStats;
 use crate::client_signing::SetupStats;
@@ -218,23 +219,6 @@ impl Executive {
     }
 }
 
-fn json_string(text: &str) -> String {
-    let mut s = String::with_capacity(text.len() + 2);
-    s.push('"');
-    for c in text.chars() {
-        match c {
-            '"' => s.push_str("\\\""),
-            '\\' => s.push_str("\\\\"),
-            c if u32::from(c) < 0x20 => {
-                let _ = write!(s, "\\u{:04x}", u32::from(c));
-            }
-            c => s.push(c),
-        }
-    }
-    s.push('"');
-    s
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -252,7 +236,6 @@ mod tests {
         assert!(j.contains("\"bad_setpoints\": 3"), "{j}");
         // Lockstep measures no deadlines.
         assert!(j.contains("\"deadline_misses\": null"), "{j}");
-        assert_eq!(json_string("a\"b\\c\n"), "\"a\\\"b\\\\c\\u000a\"");
         // No key: nothing was verified.
         assert!(j.contains("\"signing\": null"), "{j}");
         e.set_signing_key(Some(cbfly_link::signing::SecretKey::new([1; 32])));
