@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use cbfly_link::messages::Heartbeat;
+use cbfly_link::messages::Statustext;
 use cbfly_link::FrameParser;
 use cbfly_sim::bench::lockstep::pty::PtyPair;
 
@@ -382,8 +382,12 @@ fn a_dead_firmware_stops_the_simulator_with_its_outputs_written() {
     assert!(summary["ticks"].as_u64().unwrap() < 35_000);
 }
 
+/// In lockstep the firmware's clock is the simulator's: a simulator that dies is, to the
+/// firmware, a world that stopped (as in PX4's lockstep). It says so once, stays alive and
+/// holds; a new simulator's clock starts again, which the firmware takes for a new simulator
+/// (disarmed, docs/reliability.md §4), and that one flies.
 #[test]
-fn a_dead_simulator_leaves_the_firmware_safe_and_a_new_one_flies_again() {
+fn a_dead_simulator_pauses_the_firmware_and_a_new_one_flies_again() {
     let port = free_udp_port();
     let mut fw = firmware(port);
     let out_a = out_dir("sim-dies-a");
@@ -391,20 +395,21 @@ fn a_dead_simulator_leaves_the_firmware_safe_and_a_new_one_flies_again() {
     wait_flying(&out_a);
     a.kill().unwrap();
     a.wait().unwrap();
-    // Listen where the simulator was: the firmware's heartbeat must turn CRITICAL, disarmed.
+    // Listen where the simulator was: the firmware must say that it holds.
     let sock = UdpSocket::bind(("127.0.0.1", port)).unwrap();
     sock.set_read_timeout(Some(Duration::from_millis(200)))
         .unwrap();
     let mut parser = FrameParser::new();
     let mut buf = [0u8; 2048];
     let t = Instant::now();
-    let mut safe = None;
-    while safe.is_none() && t.elapsed() < Duration::from_secs(20) {
+    let mut paused = None;
+    while paused.is_none() && t.elapsed() < Duration::from_secs(20) {
         if let Ok(n) = sock.recv(&mut buf) {
             parser.push(&buf[..n], |f| {
-                if let Some(h) = f.decode::<Heartbeat>() {
-                    if h.system_status == 5 && h.base_mode & 128 == 0 {
-                        safe = Some(h);
+                if let Some(m) = f.decode::<Statustext>() {
+                    let text = String::from_utf8_lossy(&m.text).into_owned();
+                    if text.starts_with("simulator paused") {
+                        paused = Some(text);
                     }
                 }
             });
@@ -412,8 +417,8 @@ fn a_dead_simulator_leaves_the_firmware_safe_and_a_new_one_flies_again() {
         }
     }
     assert!(
-        safe.is_some(),
-        "no CRITICAL, disarmed heartbeat after the simulator died"
+        paused.is_some(),
+        "no 'simulator paused' STATUSTEXT after the simulator died"
     );
     assert!(fw.try_wait().unwrap().is_none(), "the firmware stays alive");
     drop(sock);
