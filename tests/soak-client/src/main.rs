@@ -3,7 +3,8 @@
 //! it is told, in **simulated** time, on the `mavlink` crate over the autopilot's offboard/API
 //! link (PX4's port 14540 + N), the way a user's client would:
 //!
-//! 1. listens on `udpin:0.0.0.0:PORT` and waits for the autopilot's HEARTBEAT;
+//! 1. listens on UDP 0.0.0.0:PORT (as `udpin`, with a 4 MiB receive buffer) and waits for
+//!    the autopilot's HEARTBEAT;
 //! 2. arms (MAV_CMD_COMPONENT_ARM_DISARM), takes off (MAV_CMD_NAV_TAKEOFF) and waits until it
 //!    is 2 m up;
 //! 3. streams SET_POSITION_TARGET_LOCAL_NED, switches to OFFBOARD, and flies the square's
@@ -19,14 +20,17 @@
 //! times the vehicle left OFFBOARD.
 
 use std::collections::BTreeMap;
+use std::net::{SocketAddr, UdpSocket};
+use std::os::unix::io::AsRawFd;
 use std::sync::mpsc::{self, RecvTimeoutError};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::thread;
 use std::time::{Duration, Instant};
 
 use clap::Parser;
 use mavlink::dialects::ardupilotmega::{self as mav, MavMessage};
-use mavlink::{MavConnection, MavHeader, MavlinkVersion};
+use mavlink::error::MessageReadError;
+use mavlink::{MavHeader, MavlinkReader, MavlinkVersion};
 
 /// Our identity on the link: a ground station / companion (system 245, component 190).
 const OUR_SYSTEM: u8 = 245;
@@ -78,7 +82,7 @@ enum Phase {
 
 /// What the client has seen, and its counters.
 struct Soak {
-    conn: Arc<dyn MavConnection<MavMessage> + Send + Sync>,
+    link: Arc<UdpLink>,
     phase: Phase,
     /// The autopilot's clock \[ms\].
     now_ms: u32,
@@ -111,8 +115,7 @@ impl Soak {
             component_id: OUR_COMPONENT,
             sequence: 0,
         };
-        // Before the autopilot's first packet `udpin` has nobody to send to; that is fine.
-        let _ = self.conn.send(&header, msg);
+        self.link.send(header, msg);
     }
 
     fn command(&self, command: mav::MavCmd, params: [f32; 7]) {
@@ -315,33 +318,100 @@ impl Soak {
     }
 }
 
+/// The receive buffer asked for: a few seconds of the autopilot's frames at the soak's
+/// speed, so that a client preempted for a moment loses none (the kernel caps it at
+/// net.core.rmem_max).
+const RECV_BUFFER_BYTES: usize = 4 << 20;
+
+/// The client's UDP socket, as `udpin`: it listens, and answers the address the autopilot
+/// sent from.
+struct UdpLink {
+    socket: UdpSocket,
+    remote: Mutex<Option<SocketAddr>>,
+}
+
+impl UdpLink {
+    fn bind(port: u16) -> std::io::Result<Self> {
+        let socket = UdpSocket::bind(("0.0.0.0", port))?;
+        set_recv_buffer(&socket, RECV_BUFFER_BYTES);
+        Ok(Self {
+            socket,
+            remote: Mutex::new(None),
+        })
+    }
+
+    /// Sends `msg` to the autopilot (nothing before its first frame: nobody to send to yet).
+    fn send(&self, header: MavHeader, msg: &MavMessage) {
+        let Some(to) = *self.remote.lock().unwrap() else {
+            return;
+        };
+        let mut frame = Vec::with_capacity(280);
+        if mavlink::write_v2_msg(&mut frame, header, msg).is_ok() {
+            let _ = self.socket.send_to(&frame, to);
+        }
+    }
+
+    /// Receives datagrams for ever, sending each frame decoded (`None`: one the crate could
+    /// not decode) to `tx`; returns when `tx`'s receiver is gone or the socket fails.
+    fn receive(&self, tx: &mpsc::Sender<Option<(MavHeader, MavMessage)>>) {
+        let mut buf = vec![0u8; 65536];
+        loop {
+            let Ok((n, from)) = self.socket.recv_from(&mut buf) else {
+                return;
+            };
+            *self.remote.lock().unwrap() = Some(from);
+            let mut reader = MavlinkReader::new(&buf[..n]);
+            loop {
+                let item = match reader.read_message::<MavMessage>(MavlinkVersion::V2) {
+                    Ok(m) => Some(m),
+                    Err(MessageReadError::Io(_)) => break,
+                    Err(_) => None,
+                };
+                if tx.send(item).is_err() {
+                    return;
+                }
+            }
+        }
+    }
+}
+
+/// Asks for a receive buffer of `bytes` on `socket` (SO_RCVBUF); a refusal leaves the default.
+#[allow(unsafe_code)]
+fn set_recv_buffer(socket: &UdpSocket, bytes: usize) {
+    let size = libc::c_int::try_from(bytes).unwrap_or(libc::c_int::MAX);
+    // SAFETY: setsockopt reads `size_of::<c_int>()` bytes from the valid `size` for the
+    // duration of the call, on a socket descriptor this process owns.
+    let _ = unsafe {
+        libc::setsockopt(
+            socket.as_raw_fd(),
+            libc::SOL_SOCKET,
+            libc::SO_RCVBUF,
+            (&size as *const libc::c_int).cast(),
+            std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+        )
+    };
+}
+
 fn main() {
     let args = Args::parse();
-    let address = format!("udpin:0.0.0.0:{}", args.port);
-    let mut conn = match mavlink::connect::<MavMessage>(&address) {
-        Ok(c) => c,
+    let link = match UdpLink::bind(args.port) {
+        Ok(l) => Arc::new(l),
         Err(e) => {
-            eprintln!("cannot listen on {address}: {e}");
+            eprintln!("cannot listen on udp 0.0.0.0:{}: {e}", args.port);
             std::process::exit(2);
         }
     };
-    conn.set_protocol_version(MavlinkVersion::V2);
-    let conn: Arc<dyn MavConnection<MavMessage> + Send + Sync> = Arc::new(conn);
 
     // Receiving thread: decoded frames, or `None` for one the crate could not decode. The
     // queue is unbounded so that the thread always drains the socket: a bounded one would
     // stop it while the main loop is behind, and the kernel would drop datagrams.
     let (tx, rx) = mpsc::channel::<Option<(MavHeader, MavMessage)>>();
-    let c = Arc::clone(&conn);
-    thread::spawn(move || loop {
-        if tx.send(c.recv().ok()).is_err() {
-            return;
-        }
-    });
+    let l = Arc::clone(&link);
+    thread::spawn(move || l.receive(&tx));
 
     let side = args.side;
     let mut soak = Soak {
-        conn,
+        link,
         phase: Phase::Arm,
         now_ms: 0,
         armed: false,
