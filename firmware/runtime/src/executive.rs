@@ -125,6 +125,9 @@ pub struct DeadlineStats {
     pub wall_overruns: u64,
     /// Largest CPU time of a lockstep tick \[µs\].
     pub max_cpu_us: f64,
+    /// Lockstep ticks whose CPU time exceeded their wall time by more than 10 µs: impossible
+    /// for a true thread clock, so a count of how far this machine's CPU clock can be trusted.
+    pub cpu_above_wall: u64,
     /// The simulator times of the first [`OVERRUNS_KEPT`] CPU overruns \[µs\] (the first
     /// `cpu_overruns.min(OVERRUNS_KEPT)` entries), to find what they coincided with.
     pub first_cpu_overruns_us: [u64; OVERRUNS_KEPT],
@@ -440,6 +443,9 @@ fn count_tick_cpu(
     if wall_ns > period_ns {
         stats.wall_overruns += 1;
     }
+    if cpu_ns > wall_ns + 10_000 {
+        stats.cpu_above_wall += 1;
+    }
     stats.max_cpu_us = stats.max_cpu_us.max(cpu_ns as f64 / 1e3);
 }
 
@@ -515,7 +521,9 @@ mod tests {
         count_tick_cpu(&mut stats, &ap, 5_000_000, 20_000, 2_000_000); // preempted
         count_tick_cpu(&mut stats, &ap, 5_001_000, 1_500_000, 1_600_000); // overran
         count_tick_cpu(&mut stats, &ap, 5_002_000, 10_000, 12_000); // on time
+        count_tick_cpu(&mut stats, &ap, 5_003_000, 40_000, 12_000); // a clock that lies
         assert_eq!((stats.cpu_overruns, stats.wall_overruns), (1, 2));
+        assert_eq!(stats.cpu_above_wall, 1);
         assert_eq!(stats.first_cpu_overruns_us[0], 5_001_000);
         assert_eq!(stats.max_cpu_us, 1500.0);
     }

@@ -134,7 +134,8 @@ impl Counters {
             s,
             "  \"executive\": {{\"ticks\": {}, \"deadline_misses\": {}, \"max_start_late_us\": {}, \
              \"max_compute_us\": {}, \"mean_compute_us\": {}, \"cpu_overruns\": {}, \
-             \"wall_overruns\": {}, \"max_cpu_us\": {}, \"first_cpu_overruns_s\": {}}}",
+             \"wall_overruns\": {}, \"max_cpu_us\": {}, \"first_cpu_overruns_s\": {}, \
+             \"cpu_above_wall\": {}}}",
             d.ticks,
             measured(d.deadline_misses.to_string()),
             measured(d.max_start_late_us.to_string()),
@@ -143,7 +144,8 @@ impl Counters {
             cpu(d.cpu_overruns.to_string()),
             cpu(d.wall_overruns.to_string()),
             cpu(d.max_cpu_us.to_string()),
-            cpu(first_overruns(d))
+            cpu(first_overruns(d)),
+            cpu(d.cpu_above_wall.to_string())
         );
         s.truncate(s.trim_end().len());
         let signing = self.signing.map_or_else(
