@@ -392,6 +392,16 @@ impl Scenario {
             finite(&format!("initial.vel_ned_m_s[{i}]"), *x)?;
         }
         finite("initial.yaw_rad", file.initial.yaw_rad)?;
+        for (key, angle_rad) in [
+            ("initial.roll_rad", file.initial.roll_rad),
+            ("initial.pitch_rad", file.initial.pitch_rad),
+        ] {
+            initial_tilt_angle(key, angle_rad, airframe)?;
+        }
+        if let Some(v) = &file.vehicle {
+            plant_scale("vehicle.plant_mass_scale", v.plant_mass_scale)?;
+            plant_scale("vehicle.plant_inertia_scale", v.plant_inertia_scale)?;
+        }
         let safety = safety::prepare(&file, airframe, &reference)?;
         let mut scenario = Self {
             airframe,
@@ -445,6 +455,54 @@ pub fn finite(path: &str, x: f64) -> Result<f64, FieldError> {
         Ok(x)
     } else {
         Err(FieldError::new(path, "must be a finite number"))
+    }
+}
+
+/// The largest initial roll or pitch a quadrotor may start at \[deg\] (exclusive).
+pub const MAX_INITIAL_TILT_DEG: f64 = 60.0;
+
+/// The range of `[vehicle] plant_mass_scale` and `plant_inertia_scale` (inclusive).
+pub const PLANT_SCALE_RANGE: (f64, f64) = (0.5, 2.0);
+
+/// `initial.roll_rad` / `initial.pitch_rad`: finite; for the quadrotors below
+/// [`MAX_INITIAL_TILT_DEG`] in magnitude; for the other airframes (which have no attitude) 0.
+fn initial_tilt_angle(path: &str, angle_rad: f64, airframe: Airframe) -> Result<(), FieldError> {
+    finite(path, angle_rad)?;
+    if !airframe.is_quadrotor() {
+        if angle_rad != 0.0 {
+            return Err(FieldError::new(
+                path,
+                format!(
+                    "only the quadrotor airframes have an attitude (airframe {}; got {angle_rad})",
+                    airframe.name()
+                ),
+            ));
+        }
+        return Ok(());
+    }
+    let limit_rad = MAX_INITIAL_TILT_DEG.to_radians();
+    if angle_rad.abs() >= limit_rad {
+        return Err(FieldError::new(
+            path,
+            format!(
+                "must be within (-{MAX_INITIAL_TILT_DEG}, {MAX_INITIAL_TILT_DEG}) deg, i.e. \
+                 |angle| < {limit_rad:.4} rad (got {angle_rad})"
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// A plant/model mismatch scale: finite and within [`PLANT_SCALE_RANGE`].
+fn plant_scale(path: &str, x: f64) -> Result<f64, FieldError> {
+    let (lo, hi) = PLANT_SCALE_RANGE;
+    if x.is_finite() && (lo..=hi).contains(&x) {
+        Ok(x)
+    } else {
+        Err(FieldError::new(
+            path,
+            format!("must be a finite number in [{lo}, {hi}] (got {x})"),
+        ))
     }
 }
 
@@ -636,4 +694,101 @@ fn build_obstacles(file: &ScenarioFile) -> Result<Obstacles, FieldError> {
         })
         .collect();
     Ok((list, table, warnings))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const EXAMPLE1: &str = include_str!("../../scenarios/example1-point-mass.toml");
+    const EXAMPLE2: &str = include_str!("../../scenarios/example2-unicycle.toml");
+    const EXAMPLE4: &str = include_str!("../../scenarios/example4-quadrotor-dfl.toml");
+
+    /// `text` with `line` added as the first key of the table `[table]`.
+    fn with_key(text: &str, table: &str, line: &str) -> String {
+        let header = format!("[{table}]\n");
+        assert!(text.contains(&header), "no [{table}] table");
+        text.replacen(&header, &format!("{header}{line}\n"), 1)
+    }
+
+    fn refusal(text: &str) -> ScenarioError {
+        Scenario::from_toml(text, "t.toml").expect_err("should be refused")
+    }
+
+    #[test]
+    fn new_keys_default_to_a_level_start_and_an_exact_model() {
+        // Omitted, the attitude keys are 0 and the mismatch scales 1.
+        let s = Scenario::from_toml(EXAMPLE4, "t.toml").unwrap();
+        assert_eq!(
+            (s.file.initial.roll_rad, s.file.initial.pitch_rad),
+            (0.0, 0.0)
+        );
+        let v = s.file.vehicle.as_ref().unwrap();
+        assert_eq!((v.plant_mass_scale, v.plant_inertia_scale), (1.0, 1.0));
+    }
+
+    #[test]
+    fn quadrotor_tilt_beyond_60_deg_is_refused_naming_the_key_and_line() {
+        // 1.05 rad is 60.2 deg: refused, at the key's own line.
+        let text = with_key(EXAMPLE4, "initial", "roll_rad = 1.05");
+        let e = refusal(&text);
+        assert_eq!(e.path, "initial.roll_rad");
+        let line = text
+            .lines()
+            .position(|l| l.starts_with("roll_rad"))
+            .unwrap()
+            + 1;
+        assert_eq!(e.line, Some(line));
+        assert!(e.message.contains("60"), "{e}");
+        // Negative pitch beyond the limit, and a non-finite one, name pitch_rad.
+        for value in ["-1.1", "nan", "inf"] {
+            let e = refusal(&with_key(
+                EXAMPLE4,
+                "initial",
+                &format!("pitch_rad = {value}"),
+            ));
+            assert_eq!(e.path, "initial.pitch_rad", "{value}: {e}");
+        }
+        // Just inside the limit loads.
+        let text = with_key(EXAMPLE4, "initial", "pitch_rad = -1.04");
+        assert!(Scenario::from_toml(&text, "t.toml").is_ok());
+    }
+
+    #[test]
+    fn point_mass_and_unicycle_refuse_any_nonzero_attitude_naming_the_key() {
+        // Airframes without an attitude: a nonzero roll or pitch is an error naming the key;
+        // an explicit 0 is accepted.
+        for base in [EXAMPLE1, EXAMPLE2] {
+            for key in ["roll_rad", "pitch_rad"] {
+                let e = refusal(&with_key(base, "initial", &format!("{key} = 0.1")));
+                assert_eq!(e.path, format!("initial.{key}"));
+                assert!(
+                    e.message
+                        .starts_with("only the quadrotor airframes have an attitude"),
+                    "{e}"
+                );
+                let zero = with_key(base, "initial", &format!("{key} = 0.0"));
+                assert!(Scenario::from_toml(&zero, "t.toml").is_ok(), "{key} = 0");
+            }
+        }
+    }
+
+    #[test]
+    fn plant_scales_outside_half_to_double_are_refused_naming_the_key() {
+        // Each bad value of each scale is refused at that key; the ends of the range load.
+        for key in ["plant_mass_scale", "plant_inertia_scale"] {
+            for value in ["0.49", "2.01", "0.0", "-1.0", "nan", "inf"] {
+                let e = refusal(&with_key(EXAMPLE4, "vehicle", &format!("{key} = {value}")));
+                assert_eq!(e.path, format!("vehicle.{key}"), "{value}: {e}");
+                assert!(e.message.contains("[0.5, 2]"), "{e}");
+            }
+            for value in ["0.5", "2.0"] {
+                let text = with_key(EXAMPLE4, "vehicle", &format!("{key} = {value}"));
+                assert!(
+                    Scenario::from_toml(&text, "t.toml").is_ok(),
+                    "{key} = {value}"
+                );
+            }
+        }
+    }
 }

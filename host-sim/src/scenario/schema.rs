@@ -230,9 +230,17 @@ pub struct InitialSection {
     /// Velocity, world NED \[m/s\] (the unicycle uses its norm along the heading).
     #[serde(default)]
     pub vel_ned_m_s: [f64; 3],
-    /// Heading \[rad\].
+    /// Heading \[rad\]: the yaw of the ZYX Euler angles (for the quadrotors), or the
+    /// unicycle's heading.
     #[serde(default)]
     pub yaw_rad: f64,
+    /// Roll of the ZYX Euler angles \[rad\] (quadrotors only; default 0): the plant starts at
+    /// world_from_body = Rz(yaw) Ry(pitch) Rx(roll), world NED from body FRD.
+    #[serde(default)]
+    pub roll_rad: f64,
+    /// Pitch of the ZYX Euler angles \[rad\] (quadrotors only; default 0).
+    #[serde(default)]
+    pub pitch_rad: f64,
 }
 
 /// `[tracking]`.
@@ -311,8 +319,10 @@ fn default_obstacle_kind() -> String {
     "sphere".to_string()
 }
 
-/// `[vehicle]`: the simulated quadrotor (the controllers use its mass and inertia as their
-/// model).
+/// `[vehicle]`: the simulated quadrotor. The controllers, the firmware's parameters and the
+/// certification use `mass_kg` and the inertia as their model; the simulated plant's true mass
+/// and inertia are those times `plant_mass_scale` and `plant_inertia_scale` (both 1 by
+/// default: an exact model).
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct VehicleSection {
@@ -343,10 +353,20 @@ pub struct VehicleSection {
     /// g \[m/s²\].
     #[serde(default = "default_gravity")]
     pub gravity_m_s2: f64,
+    /// The plant's true mass over the model's `mass_kg` (in \[0.5, 2\]; default 1).
+    #[serde(default = "default_scale")]
+    pub plant_mass_scale: f64,
+    /// The plant's true inertia (moments and products) over the model's (in \[0.5, 2\];
+    /// default 1).
+    #[serde(default = "default_scale")]
+    pub plant_inertia_scale: f64,
 }
 
 fn default_gravity() -> f64 {
     9.81
+}
+fn default_scale() -> f64 {
+    1.0
 }
 
 /// `[guards]`.
