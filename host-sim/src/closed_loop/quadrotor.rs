@@ -5,8 +5,11 @@
 //! wind).
 //!
 //! The controllers see the true rigid-body state (as the firmware will from ODOMETRY) and use
-//! the scenario's mass and inertia as their model. The DFL loop feeds the thrust the mixer
-//! actually applied back into the compensator (anti-windup).
+//! the scenario's `mass_kg` and inertia as their model ([`plant_params`]); the simulated plant
+//! flies with those times `[vehicle] plant_mass_scale` and `plant_inertia_scale`
+//! ([`true_plant_params`]), so a scenario can fly a controller whose model is wrong. The plant
+//! starts at the attitude of `[initial]`'s ZYX Euler angles. The DFL loop feeds the thrust the
+//! mixer actually applied back into the compensator (anti-windup).
 
 use cbfly_core::barrier::{validate_theorem1, BarrierFilter, BarrierGains, Certificate};
 use cbfly_core::control::attitude::AttitudeGains;
@@ -16,7 +19,7 @@ use cbfly_core::control::hierarchical::{HierarchicalConfig, HierarchicalControll
 use cbfly_core::control::mixer::Mixer;
 use cbfly_core::tracking::{ChainTracking, YawTracking};
 use cbfly_core::vehicle::{QuadCommand, QuadParams, RigidBodyState};
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 
 use super::{engage_geometry, true_barrier_margin, ClosedLoop, Record, Steering};
 use crate::plant::quadrotor::{Quadrotor, QuadrotorParams, QuadrotorState};
@@ -90,7 +93,9 @@ pub fn dfl_gains(b: &BarrierSection, context: &str) -> Result<BarrierGains<f64, 
     }
 }
 
-/// The plant's parameters from `[vehicle]`.
+/// The model of the vehicle from `[vehicle]`, as the controllers, the firmware's parameters and
+/// the certification use it: `mass_kg` and the inertia as given, without the plant's mismatch
+/// scales (see [`true_plant_params`] for the simulated plant).
 pub fn plant_params(v: &VehicleSection) -> QuadrotorParams {
     let [jxx, jyy, jzz] = v.inertia_kg_m2;
     let [jxy, jxz, jyz] = v.inertia_products_kg_m2;
@@ -108,15 +113,38 @@ pub fn plant_params(v: &VehicleSection) -> QuadrotorParams {
     }
 }
 
-/// The scenario's quadrotor plant and its initial state: hovering at the initial position and
-/// heading, with the initial velocity. Shared with the SITL plant.
+/// The simulated plant's true parameters from `[vehicle]`: the model's ([`plant_params`]) with
+/// the mass times `plant_mass_scale` and the whole inertia tensor (moments and products) times
+/// `plant_inertia_scale`. Only [`plant_and_start`] uses them.
+pub fn true_plant_params(v: &VehicleSection) -> QuadrotorParams {
+    let model = plant_params(v);
+    QuadrotorParams {
+        mass_kg: model.mass_kg * v.plant_mass_scale,
+        inertia_frd_kg_m2: model.inertia_frd_kg_m2 * v.plant_inertia_scale,
+        ..model
+    }
+}
+
+/// The initial attitude world_from_body (world NED from body FRD) of `[initial]`'s ZYX Euler
+/// angles, as PX4 has them: R = Rz(yaw) Ry(pitch) Rx(roll).
+pub fn initial_attitude(init: &InitialSection) -> UnitQuaternion<f64> {
+    // nalgebra's from_euler_angles(roll, pitch, yaw) is this product (roll first, about the
+    // fixed x axis, then pitch about y, then yaw about z).
+    UnitQuaternion::from_euler_angles(init.roll_rad, init.pitch_rad, init.yaw_rad)
+}
+
+/// The scenario's quadrotor plant (its true parameters, [`true_plant_params`]) and its initial
+/// state: at the initial position and attitude ([`initial_attitude`]), with the initial
+/// velocity, zero body rate and every rotor at the plant's own hover speed. Shared with the
+/// SITL plant.
 pub fn plant_and_start(
     v: &VehicleSection,
     init: &InitialSection,
 ) -> Result<(Quadrotor, QuadrotorState), FieldError> {
-    let plant = Quadrotor::new(plant_params(v))
+    let plant = Quadrotor::new(true_plant_params(v))
         .map_err(|e| FieldError::new(format!("vehicle.{}", vehicle_key(e.field)), e.reason))?;
     let mut state = plant.hover_state(Vector3::from(init.pos_ned_m), init.yaw_rad);
+    state.world_from_body = initial_attitude(init);
     state.vel_ned_m_s = Vector3::from(init.vel_ned_m_s);
     Ok((plant, state))
 }
@@ -161,6 +189,7 @@ impl<'a> QuadrotorLoop<'a> {
             .vehicle
             .as_ref()
             .ok_or_else(|| FieldError::missing("vehicle", context))?;
+        // The controllers' model; the plant flies with its true (possibly scaled) values.
         let params = plant_params(vehicle);
         let (plant, state) = plant_and_start(vehicle, &f.initial)?;
         let mixer = Mixer::quad_x(
@@ -479,5 +508,106 @@ impl ClosedLoop for QuadrotorLoop<'_> {
             .plant
             .step_n(&self.state, &mix.motor_commands, s.dt_s, self.substeps);
         rec
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const EXAMPLE4: &str = include_str!("../../scenarios/example4-quadrotor-dfl.toml");
+
+    /// Example 4 with `initial` and `vehicle` lines added at the top of those tables.
+    fn example4_with(initial: &str, vehicle: &str) -> Scenario {
+        let text = EXAMPLE4
+            .replacen("[initial]\n", &format!("[initial]\n{initial}\n"), 1)
+            .replacen("[vehicle]\n", &format!("[vehicle]\n{vehicle}\n"), 1);
+        Scenario::from_toml(&text, "example4-edited.toml").unwrap()
+    }
+
+    #[test]
+    fn only_the_plant_gets_the_scaled_mass_and_inertia() {
+        let s = example4_with(
+            "",
+            "plant_mass_scale = 1.15\nplant_inertia_scale = 0.8\n\
+             inertia_products_kg_m2 = [0.00002, -0.00001, 0.00003]",
+        );
+        let v = s.file.vehicle.as_ref().unwrap();
+        let (plant, start) = plant_and_start(v, &s.file.initial).unwrap();
+        let p = plant.params();
+        // The plant's mass is 0.6 kg x 1.15 and its whole tensor, products too, x 0.8.
+        assert!((p.mass_kg - 0.69).abs() < 1e-12, "{}", p.mass_kg);
+        let model_j = Matrix3::new(
+            0.0008, 0.00002, -0.00001, 0.00002, 0.0008, 0.00003, -0.00001, 0.00003, 0.0014,
+        );
+        assert!((p.inertia_frd_kg_m2 - model_j * 0.8).abs().max() < 1e-15);
+        // Its rotors start at its own hover speed (holding 0.69 kg, not 0.6 kg).
+        let hover = (0.69 * 9.81 / (4.0 * 2.0e-6_f64)).sqrt();
+        assert!(start
+            .rotor_speed_rad_s
+            .iter()
+            .all(|w| (w - hover).abs() < 1e-9));
+        // The model the controllers and the certification build from stays the file's.
+        let model = plant_params(v);
+        assert_eq!(model.mass_kg, 0.6);
+        assert_eq!(model.inertia_frd_kg_m2, model_j);
+        // The firmware's parameters are the model's too.
+        let fw = crate::sitl::params::firmware_params(&s).unwrap();
+        let get = |name: &str| {
+            fw.iter()
+                .find(|(n, _)| *n == name)
+                .map(|(_, x)| *x)
+                .unwrap()
+        };
+        assert_eq!(get("VEH_MASS"), 0.6_f32);
+        assert_eq!(get("VEH_JXX"), 0.0008_f32);
+        assert_eq!(get("VEH_JZZ"), 0.0014_f32);
+        assert_eq!(get("VEH_JXY"), 0.00002_f32);
+        assert_eq!(get("VEH_JYZ"), 0.00003_f32);
+    }
+
+    #[test]
+    fn the_plant_starts_at_the_zyx_euler_attitude() {
+        let s = example4_with("roll_rad = 0.2\npitch_rad = -0.3", "");
+        let mut init = s.file.initial.clone();
+        init.yaw_rad = 0.7;
+        let v = s.file.vehicle.as_ref().unwrap();
+        let (_, start) = plant_and_start(v, &init).unwrap();
+        // R = Rz(yaw) Ry(pitch) Rx(roll), composed here from the three elementary rotations.
+        let rz = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.7);
+        let ry = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), -0.3);
+        let rx = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.2);
+        let expected = rz * ry * rx;
+        assert!(start.world_from_body.angle_to(&expected) < 1e-12);
+        // The body's down axis in NED has down component cos(pitch) cos(roll): an independent
+        // check of the tilt.
+        let down = start.world_from_body * Vector3::z();
+        assert!((down.z - (-0.3_f64).cos() * 0.2_f64.cos()).abs() < 1e-12);
+        // At rest, not rotating, rotors at hover: only the attitude differs from a level start.
+        assert_eq!(start.rate_frd_rad_s, Vector3::zeros());
+        assert_eq!(start.vel_ned_m_s, Vector3::from(init.vel_ned_m_s));
+        let hover = (0.6 * 9.81 / (4.0 * 2.0e-6_f64)).sqrt();
+        assert!(start
+            .rotor_speed_rad_s
+            .iter()
+            .all(|w| (w - hover).abs() < 1e-9));
+    }
+
+    #[test]
+    fn example4_with_a_heavier_plant_and_a_rolled_start_flies_clear() {
+        // The controller believes 0.6 kg; the plant is 0.69 kg and starts rolled 0.2 rad. The
+        // reference loop must still end with no collision and the plant outside every
+        // obstacle's physical radius throughout.
+        let s = example4_with("roll_rad = 0.2", "plant_mass_scale = 1.15");
+        let records = crate::closed_loop::run(&s, &mut |_| {}).unwrap();
+        let summary = crate::summary::summarize(&s, &records, 0.0);
+        assert_eq!(summary.collisions, 0, "{summary:?}");
+        assert!(
+            summary.min_clearance_margin_m >= 0.0,
+            "min_clearance_margin_m = {}",
+            summary.min_clearance_margin_m
+        );
+        // The rolled start is seen in the record: the first sample is tilted ~11.5 deg.
+        assert!((records[0].tilt_deg - 0.2_f64.to_degrees()).abs() < 1e-9);
     }
 }

@@ -266,3 +266,44 @@ impl SitlPlant {
         r
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const EXAMPLE4: &str = include_str!("../../scenarios/example4-quadrotor-dfl.toml");
+
+    #[test]
+    fn the_sitl_quadrotor_has_the_true_mass_and_the_initial_attitude() {
+        let text = EXAMPLE4
+            .replacen(
+                "[initial]\n",
+                "[initial]\nroll_rad = -0.25\npitch_rad = 0.1\n",
+                1,
+            )
+            .replacen(
+                "[vehicle]\n",
+                "[vehicle]\nplant_mass_scale = 0.9\nplant_inertia_scale = 1.3\n",
+                1,
+            );
+        let s = Scenario::from_toml(&text, "t.toml").unwrap();
+        let plant = SitlPlant::new(&s).unwrap();
+        let SitlPlant::Quadrotor {
+            plant: quad, state, ..
+        } = &plant
+        else {
+            panic!("example 4 is a quadrotor");
+        };
+        // The simulated body is 0.6 kg x 0.9 with J_zz = 0.0014 x 1.3.
+        assert!((quad.params().mass_kg - 0.54).abs() < 1e-12);
+        assert!((quad.params().inertia_frd_kg_m2[(2, 2)] - 0.00182).abs() < 1e-15);
+        // The attitude the firmware is told about is Rz(0) Ry(0.1) Rx(-0.25).
+        let expected = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 0.1)
+            * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -0.25);
+        let q = plant.true_state(0).world_from_body;
+        let got =
+            UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[0], q[1], q[2], q[3]));
+        assert!(got.angle_to(&expected) < 1e-12);
+        assert!(state.world_from_body.angle_to(&expected) < 1e-12);
+    }
+}
