@@ -26,10 +26,14 @@ pub fn sitl_options(a: &RunArgs) -> Result<Option<SitlOptions>, String> {
     let t = a.transport.as_str();
     let link = match t {
         "reference" => return Ok(None),
-        "inproc" => {
+        "inproc" | "inline" => {
             return Ok(Some(SitlOptions {
                 link: None,
-                firmware: Firmware::InProcess,
+                firmware: if t == "inline" {
+                    Firmware::Inline
+                } else {
+                    Firmware::InProcess
+                },
                 realtime: a.realtime,
                 verbose: !a.quiet,
                 inject_faults_every: a.inject_faults,

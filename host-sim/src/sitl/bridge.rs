@@ -108,7 +108,11 @@ pub fn run_probed(
         signing_key: None,
         counters_out: None,
     };
-    let conn = connect(opts.link.as_ref(), &opts.firmware, &spawn)?;
+    let conn = if opts.firmware == Firmware::Inline {
+        super::inline::connection(&params)?
+    } else {
+        connect(opts.link.as_ref(), &opts.firmware, &spawn)?
+    };
     let mut running = conn.running;
     // Nothing stops a scenario run but its end.
     let never = Arc::new(AtomicBool::new(false));

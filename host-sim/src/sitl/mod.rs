@@ -7,12 +7,14 @@
 //! - [`setup`]: the handshake, the parameters ([`params`]), the fence, arming;
 //! - [`faults`]: duplicated, reordered and delayed state messages, on purpose;
 //! - [`process`]: where the firmware runs, starting and stopping it; [`link`]: the MAVLink
-//!   link and flight.tlog; [`memory`]: the in-process link; [`history`]: the bounded
+//!   link and flight.tlog; [`memory`]: the in-process link; [`inline`]: the firmware run by
+//!   the simulator's own thread; [`history`]: the bounded
 //!   trajectory of a live flight.
 
 pub mod bridge;
 pub mod faults;
 pub mod history;
+pub mod inline;
 pub mod link;
 pub mod live;
 pub mod memory;

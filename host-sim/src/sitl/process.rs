@@ -28,6 +28,9 @@ pub enum Firmware {
     External,
     /// In a thread of this process, over an in-memory link.
     InProcess,
+    /// Inline: run by the simulator's own thread at each send ([`super::inline`]; lockstep
+    /// only).
+    Inline,
 }
 
 /// The client links a started firmware opens (the offboard/API and ground-station ports).
@@ -250,8 +253,13 @@ pub fn connect(
     firmware: &Firmware,
     spawn: &SpawnArgs,
 ) -> Result<Connection, String> {
-    if let Firmware::InProcess = firmware {
-        return in_process(spawn.realtime);
+    match firmware {
+        Firmware::InProcess => return in_process(spawn.realtime),
+        Firmware::Inline if spawn.realtime => {
+            return Err("the inline firmware runs in lockstep only".into())
+        }
+        Firmware::Inline => return super::inline::connection(&[]),
+        _ => {}
     }
     let spec = link.ok_or("no simulator link given")?;
     let (transport, fw_arg): (Box<dyn Transport + Send>, String) = match spec {
