@@ -15,6 +15,7 @@
 //! - [`cli`]: the `cbfly-sim` command line; the binary (`src/main.rs`) only calls it.
 
 pub mod bench;
+pub mod campaign;
 pub mod cli;
 pub mod closed_loop;
 pub mod output;

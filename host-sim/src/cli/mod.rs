@@ -1,10 +1,12 @@
 //! The `cbfly-sim` command line (clap), shared by the binary (`src/main.rs`) and its tests.
 //!
 //! ```text
-//! cbfly-sim run [SCENARIO.toml] [--transport iceoryx2[:NAME]|udp[:HOST:PORT]|serial:PATH[:BAUD]|inproc|reference]
+//! cbfly-sim run [SCENARIO.toml] [--transport iceoryx2[:NAME]|udp[:HOST:PORT]|serial:PATH[:BAUD]|inproc|inline|reference]
 //!               [--firmware spawn|external] [--firmware-link SPEC] [--realtime] [--duration S]
 //!               [--inject-faults N] [--out DIR] [--quiet]
 //! cbfly-sim sweep [--quick] [--out DIR] [--jobs N] [--quiet]
+//! cbfly-sim campaign FILE.toml [--shard I/N] [--jobs J] [--out DIR] [--quiet]
+//! cbfly-sim campaign merge DIR... --out DIR [--quiet]
 //! cbfly-sim sitl [SCENARIO.toml] [--instance N] [--speed F] [--transport T]
 //!                [--firmware spawn|external] [--firmware-link SPEC] [--duration S] [--out DIR]
 //!                [--quiet | --verbose]
@@ -14,6 +16,7 @@
 //! - `run` ([`run`]): flies a scenario from its initial state to its end against the firmware
 //!   and writes `DIR` (default `out/<scenario name>/`).
 //! - `sweep` ([`sweep`]): the speed sweep of docs/safety.md, in process.
+//! - `campaign` ([`campaign`]): a Monte-Carlo campaign, a slice of one, or a merge of slices.
 //! - `sitl` ([`sitl`]): the counterpart of PX4's `make px4_sitl`: the firmware and the
 //!   simulator, the vehicle landed at home, until SIGINT or SIGTERM.
 //! - `firmware`: every argument after it goes to `cbfly_runtime::cli::main`, the `cbfly-fw`
@@ -33,6 +36,7 @@ use crate::sitl::step::FirmwareReport;
 use crate::summary::FirmwareSummary;
 
 pub mod bench;
+pub mod campaign;
 pub mod run;
 pub mod sitl;
 pub mod sweep;
@@ -69,6 +73,13 @@ pub enum Command {
     /// obstacle count) in process and write DIR (default out/sweep): sweep.json, sweep.md,
     /// sweep.svg, sweep.png.
     Sweep(SweepArgs),
+    /// Fly a Monte-Carlo campaign (docs/campaign.md): FILE.toml's randomized scenarios, each
+    /// through the firmware's f32 code path, judged on the plant's true state; or a slice of
+    /// it (--shard I/N), or `merge` the slices' directories. Writes DIR (default
+    /// out/campaign-<name>/): flights.json, and for a whole campaign results.json, worst/,
+    /// histograms.png. Exit status 3 when a flight collided, diverged, or was refused by the
+    /// firmware.
+    Campaign(CampaignArgs),
     /// Start the firmware and the simulator, the vehicle landed at PX4 SITL's home, and run
     /// until SIGINT or SIGTERM (PX4's `make px4_sitl`). Prints one `ready` line with the
     /// firmware's client ports; on stop writes DIR (default out/<scenario name>-sitl/).
@@ -133,6 +144,8 @@ const RUN_TRANSPORT_HELP: &str = "The simulator link:
   serial:PATH[:BAUD]   a serial line (give the firmware's end with --firmware-link serial:OTHER,
                        or run it external)
   inproc               the firmware in a thread of this process, same frames
+  inline               the firmware run by the simulator's own thread, same frames (lockstep;
+                       what a campaign flies, one flight per CPU)
   reference            no firmware: the paper's loop in f64 on the exact state";
 
 /// `cbfly-sim run`.
@@ -142,8 +155,8 @@ pub struct RunArgs {
     /// Example 4].
     #[arg(value_name = "SCENARIO.toml")]
     pub scenario: Option<PathBuf>,
-    /// The simulator link: iceoryx2[:NAME], udp[:HOST:PORT], serial:PATH[:BAUD], inproc or
-    /// reference.
+    /// The simulator link: iceoryx2[:NAME], udp[:HOST:PORT], serial:PATH[:BAUD], inproc,
+    /// inline or reference.
     #[arg(long, value_name = "T", default_value = "iceoryx2", long_help = RUN_TRANSPORT_HELP)]
     pub transport: String,
     /// Where the firmware runs.
@@ -185,6 +198,48 @@ pub struct SweepArgs {
     /// No progress on stderr.
     #[arg(long, short)]
     pub quiet: bool,
+}
+
+/// `cbfly-sim campaign`.
+#[derive(Debug, Clone, Args)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+pub struct CampaignArgs {
+    /// `merge DIR... --out DIR`.
+    #[command(subcommand)]
+    pub merge: Option<CampaignCommand>,
+    /// The campaign file (host-sim/campaigns/smoke.toml, safety-10k.toml).
+    #[arg(value_name = "FILE.toml", required = true)]
+    pub file: Option<PathBuf>,
+    /// Fly only slice I of N (0 <= I < N): scenarios [I*count/N, (I+1)*count/N).
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<String>,
+    /// Flights at once [default: the available parallelism].
+    #[arg(long, short, value_name = "J", value_parser = clap::value_parser!(u64).range(1..))]
+    pub jobs: Option<u64>,
+    /// Where to write [default: out/campaign-<name>/, or out/campaign-<name>/shard-I-of-N/].
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// No progress on stderr.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+/// `cbfly-sim campaign merge`.
+#[derive(Debug, Clone, Subcommand)]
+pub enum CampaignCommand {
+    /// Merge the shards' directories (each with its flights.json) into one whole campaign's
+    /// outputs, byte for byte what the unsharded run writes.
+    Merge {
+        /// The shards' directories.
+        #[arg(value_name = "DIR", required = true, num_args = 1..)]
+        dirs: Vec<PathBuf>,
+        /// Where to write the merged outputs.
+        #[arg(long, value_name = "DIR", required = true)]
+        out: PathBuf,
+        /// No summary on stdout.
+        #[arg(long, short)]
+        quiet: bool,
+    },
 }
 
 const SITL_TRANSPORT_HELP: &str = "The simulator link:
@@ -310,6 +365,7 @@ where
     match cli.command {
         Some(Command::Run(a)) => run::main(a),
         Some(Command::Sweep(a)) => sweep::main(&a),
+        Some(Command::Campaign(a)) => campaign::main(&a),
         Some(Command::Sitl(a)) => sitl::main(a),
         Some(Command::Bench(a)) => bench::main(&a),
         Some(Command::Firmware { args }) => cbfly_runtime::cli::main(args),

@@ -136,7 +136,8 @@ impl Airframe {
         }
     }
 
-    fn parse(s: &str) -> Option<Self> {
+    /// The airframe of a scenario file's name.
+    pub fn parse(s: &str) -> Option<Self> {
         [
             Airframe::PointMass,
             Airframe::Unicycle,
