@@ -203,25 +203,81 @@ pub fn scenario(campaign: &Campaign, k: u64) -> Generated {
     let n = d.whole(o.count) as usize;
     let margin_m = d.range(o.margin_m);
     let gap_m = d.range(o.working_gap_m);
-    let mut drawn = Vec::with_capacity(n);
-    for _ in 0..n {
-        let f = d.range(o.along_fraction);
-        let (on_path, along) = if kind == "hold" {
-            let target = reference.sample(0.0).pos_ned_m;
-            (pos + (target - pos) * f, target - pos)
+    let blend = d.range(c.barrier.blend_band_m2);
+    let shapes: Vec<(f64, bool)> = (0..n)
+        .map(|_| (d.range(o.radius_m), d.chance(o.cylinder_probability)))
+        .collect();
+    let sphere_radius_m = shapes
+        .iter()
+        .filter(|s| !s.1)
+        .map(|s| s.0)
+        .fold(0.0, f64::max);
+    // The reach of an obstacle's basin, √(δ₁ + b) (spacing (16) in its disjoint form).
+    let reach_m = |radius: f64, cylinder: bool| {
+        let clearance = if cylinder {
+            radius + margin_m
         } else {
-            let s = reference.sample(f * duration_s);
-            (s.pos_ned_m, s.vel_ned_m_s)
+            sphere_radius_m + margin_m
         };
-        let along_h = Vector3::new(along.x, along.y, 0.0);
-        let side = if along_h.norm() > 1e-9 {
-            Vector3::new(-along_h.y, along_h.x, 0.0) / along_h.norm()
-        } else {
-            Vector3::new(1.0, 0.0, 0.0)
-        };
-        let center = on_path + side * (d.sign() * d.range(o.lateral_offset_m));
-        let radius = d.range(o.radius_m);
-        let cylinder = d.chance(o.cylinder_probability);
+        ((clearance + gap_m).powi(2) + blend).sqrt()
+    };
+    // Up to this many places are drawn for an obstacle until its basin keeps the spacing the
+    // airframe's active rule needs (disjoint from every other basin under the nearest rule; in
+    // no three pairwise overlapping under the most-constraining one); the last is kept
+    // otherwise, and scenario validation refuses it.
+    const PLACEMENT_TRIES: usize = 16;
+    let most_constraining = matches!(airframe, Airframe::QuadrotorDfl | Airframe::PointMass);
+    let mut drawn: Vec<(Vector3<f64>, f64, bool)> = Vec::with_capacity(n);
+    for &(radius, cylinder) in &shapes {
+        let mut center = Vector3::zeros();
+        for _ in 0..PLACEMENT_TRIES {
+            let f = d.range(o.along_fraction);
+            let (on_path, along) = if kind == "hold" {
+                let target = reference.sample(0.0).pos_ned_m;
+                (pos + (target - pos) * f, target - pos)
+            } else {
+                let s = reference.sample(f * duration_s);
+                (s.pos_ned_m, s.vel_ned_m_s)
+            };
+            let along_h = Vector3::new(along.x, along.y, 0.0);
+            let side = if along_h.norm() > 1e-9 {
+                Vector3::new(-along_h.y, along_h.x, 0.0) / along_h.norm()
+            } else {
+                Vector3::new(1.0, 0.0, 0.0)
+            };
+            center = on_path + side * (d.sign() * d.range(o.lateral_offset_m));
+            let overlaps: Vec<usize> = drawn
+                .iter()
+                .enumerate()
+                .filter(|(_, (c, r, cyl))| {
+                    let mut gap = center - c;
+                    if cylinder || *cyl {
+                        gap.z = 0.0;
+                    }
+                    gap.norm() <= reach_m(radius, cylinder) + reach_m(*r, *cyl)
+                })
+                .map(|(i, _)| i)
+                .collect();
+            let fine = if most_constraining {
+                // No two of the overlapped may overlap each other.
+                overlaps.iter().all(|&i| {
+                    overlaps.iter().all(|&j| {
+                        let (ci, ri, yi) = drawn[i];
+                        let (cj, rj, yj) = drawn[j];
+                        let mut gap = ci - cj;
+                        if yi || yj {
+                            gap.z = 0.0;
+                        }
+                        i == j || gap.norm() > reach_m(ri, yi) + reach_m(rj, yj)
+                    })
+                })
+            } else {
+                overlaps.is_empty()
+            };
+            if fine {
+                break;
+            }
+        }
         drawn.push((center, radius, cylinder));
     }
     let sphere_clearance_m = drawn
@@ -253,7 +309,6 @@ pub fn scenario(campaign: &Campaign, k: u64) -> Generated {
     // Gains.
     let t = &c.tracking;
     let b = &c.barrier;
-    let blend = d.range(b.blend_band_m2);
     let (tracking_text, barrier_gains) = match airframe {
         Airframe::QuadrotorDfl => {
             let poles: Vec<String> = (0..4).map(|_| num(d.range(t.poles_rad_s))).collect();
