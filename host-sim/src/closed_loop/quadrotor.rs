@@ -394,12 +394,26 @@ impl<'a> QuadrotorLoop<'a> {
                 &[
                     body.pos_ned_m,
                     body.vel_ned_m_s,
-                    Vector3::zeros(),
+                    engaged_accel_ned_m_s2(
+                        &self.state,
+                        s.file.vehicle.as_ref().map_or(9.81, |v| v.gravity_m_s2),
+                    ),
                     Vector3::zeros(),
                 ],
             ),
         }
     }
+}
+
+/// The acceleration the DFL controller's chain starts with (its z₃): at engagement the
+/// thrust compensator holds f = m g / R₃₃ with ḟ = 0 (`DflController::engage`), so a vehicle
+/// starting tilted accelerates sideways at a = −g (R₁₃, R₂₃, 0) / R₃₃ and its jerk is zero at
+/// rest rates. A start whose barrier h, with this term, is below δ is refused like any start
+/// inside the certified set.
+fn engaged_accel_ned_m_s2(s: &QuadrotorState, gravity_m_s2: f64) -> Vector3<f64> {
+    let r = s.world_from_body.to_rotation_matrix().into_inner();
+    let r33 = r[(2, 2)].max(1e-3);
+    -Vector3::new(r[(0, 2)], r[(1, 2)], 0.0) * (gravity_m_s2 / r33)
 }
 
 /// The plant's state as the firmware sees it.

@@ -404,6 +404,7 @@ impl Scenario {
             plant_scale("vehicle.plant_inertia_scale", v.plant_inertia_scale)?;
         }
         let safety = safety::prepare(&file, airframe, &reference)?;
+        check_spacing(&table, file.barrier.blend_band_m2.max(0.0), &safety)?;
         let mut scenario = Self {
             airframe,
             dt_s,
@@ -441,6 +442,70 @@ impl Scenario {
     /// The obstacles as the controller's slice.
     pub fn obstacle_slice(&self) -> &[Obstacle<f64>] {
         self.table.as_slice()
+    }
+}
+
+/// The paper's guarantee for several obstacles (Sect. III-C) holds where one barrier acts at
+/// a time: the filter's basins must be apart, the spacing (16) in its disjoint form
+/// ([`ObstacleTable::spacing_violations`]). The nearest-obstacle rule (the paper's) switches
+/// its one barrier wherever two basins overlap, and a campaign found vehicles driven into an
+/// obstacle there (docs/campaign.md), so overlapping basins are refused under it; the
+/// most-constraining rule keeps two barriers at once (docs/math.md §18.5) and is refused only
+/// where three basins overlap pairwise.
+fn check_spacing(
+    table: &ObstacleTable<f64, MAX_OBSTACLES>,
+    blend_band_m2: f64,
+    safety: &safety::Safety,
+) -> Result<(), FieldError> {
+    use cbfly_core::barrier::ActiveRule;
+    let pairs: Vec<_> = table.spacing_violations(blend_band_m2).collect();
+    let apart = |w: &cbfly_core::barrier::SpacingWarning<f64>| {
+        format!(
+            "obstacles[{}] and obstacles[{}]: their basins overlap ({:.3} m apart, the spacing \
+             (16) in its disjoint form needs more than sqrt(delta1_i + b) + sqrt(delta1_j + b) = \
+             {:.3} m)",
+            w.first,
+            w.second,
+            w.distance_sq_m2.sqrt(),
+            w.required_m2.sqrt()
+        )
+    };
+    match safety.options.active_rule {
+        ActiveRule::Nearest => match pairs.first() {
+            None => Ok(()),
+            Some(w) => Err(FieldError::new(
+                format!("obstacles[{}].center_ned_m", w.second),
+                format!(
+                    "{}: with the nearest-obstacle rule the paper's guarantee needs disjoint \
+                     basins (Sect. III-C); space them, or use barrier.active = \
+                     \"most-constraining\"",
+                    apart(w)
+                ),
+            )),
+        },
+        ActiveRule::MostConstraining => {
+            let overlap = |i: usize, j: usize| {
+                pairs
+                    .iter()
+                    .any(|w| (w.first, w.second) == (i.min(j), i.max(j)))
+            };
+            for w in &pairs {
+                for k in (w.second + 1)..table.len() {
+                    if overlap(w.first, k) && overlap(w.second, k) {
+                        return Err(FieldError::new(
+                            format!("obstacles[{k}].center_ned_m"),
+                            format!(
+                                "obstacles[{}], obstacles[{}] and obstacles[{k}]: their \
+                                 basins overlap pairwise, and the most-constraining rule keeps \
+                                 at most two barriers at once (docs/math.md §18.5); space them",
+                                w.first, w.second
+                            ),
+                        ));
+                    }
+                }
+            }
+            Ok(())
+        }
     }
 }
 

@@ -393,7 +393,9 @@ pub fn certify<const R: usize>(
                     "initial.pos_ned_m",
                     format!(
                         "the vehicle starts inside obstacles[{i}]'s certified set (h - delta = \
-                         {:.3} m^2): the filter can only keep a vehicle in it",
+                         {:.3} m^2, with its initial velocity and, for the DFL quadrotor, the \
+                         acceleration its initial tilt gives): the filter can only keep a \
+                         vehicle in it (forward invariance, the paper's Theorem 1)",
                         a.h_minus_delta_m2
                     ),
                 ));
