@@ -215,6 +215,7 @@ fn smoke_campaign_on_slurm_equals_the_unsharded_run() {
         );
     }
 
+    // Only a passing run removes its directory: a failure leaves the logs to read.
     drop(cluster);
     let _ = std::fs::remove_dir_all(&tmp);
 }
