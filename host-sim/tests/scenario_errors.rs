@@ -243,3 +243,56 @@ fn the_safety_keys_are_refused_by_name() {
     let text = format!("{GOOD}\n[disturbance]\nobserver_rad_s = 10.0\n");
     assert_eq!(refused(&text).path, "disturbance");
 }
+
+#[test]
+fn overlapping_basins_are_refused_under_the_nearest_obstacle_rule() {
+    // Example 1 (nearest rule) with its second obstacle moved 1 m from the first, whose
+    // basins (sqrt(delta1 + b) = 1.87 m each) then overlap.
+    let text = edited(
+        "center_ned_m = [-1.0952, 5.4542, 0.0]",
+        "center_ned_m = [7.0207, 3.3971, 0.0]",
+    );
+    let e = refused(&text);
+    assert_eq!(e.path, "obstacles[1].center_ned_m");
+    assert!(e.message.contains("basins overlap"), "{e}");
+    assert!(e.message.contains("nearest-obstacle rule"), "{e}");
+    assert_eq!(
+        e.line,
+        Some(line_containing(&text, "[7.0207, 3.3971, 0.0]"))
+    );
+    // Under the most-constraining rule one overlapping pair is accepted, with its warning.
+    assert_eq!(text.matches("\nmu = 0.05\n").count(), 1);
+    let two = text.replace(
+        "\nmu = 0.05\n",
+        "\nmu = 0.05\nactive = \"most-constraining\"\n",
+    );
+    let s = Scenario::from_toml(&two, "two.toml").unwrap();
+    assert_eq!(s.warnings.len(), 1, "{:?}", s.warnings);
+    // A third obstacle overlapping both is refused.
+    let three = two.replace(
+        "center_ned_m = [-7.2822, 1.0766, 0.0]",
+        "center_ned_m = [7.5207, 2.8971, 0.0]",
+    );
+    let e = refused(&three);
+    assert_eq!(e.path, "obstacles[2].center_ned_m");
+    assert!(e.message.contains("overlap pairwise"), "{e}");
+}
+
+#[test]
+fn a_tilted_dfl_start_inside_the_certified_set_is_refused() {
+    let dfl = include_str!("../scenarios/example4-quadrotor-dfl.toml");
+    // 1.45 m from the first obstacle's centre (sqrt(delta) = 0.95 m): level, it loads.
+    let near = dfl.replace(
+        "pos_ned_m = [2.5, -0.5, -0.7]",
+        "pos_ned_m = [-1.6023, -0.2531, -3.5]",
+    );
+    assert_ne!(near, dfl);
+    Scenario::from_toml(&near, "level.toml").unwrap();
+    // Rolled 20 deg towards it (positive roll accelerates east, towards the obstacle): the
+    // engagement's sideways acceleration puts h below delta.
+    let tilted = near.replace("yaw_rad = 0.0\n", "yaw_rad = 0.0\nroll_rad = 0.35\n");
+    assert_ne!(tilted, near);
+    let e = refused(&tilted);
+    assert_eq!(e.path, "initial.pos_ned_m");
+    assert!(e.message.contains("initial tilt"), "{e}");
+}
