@@ -12,9 +12,10 @@ spec:
   backoffLimit: 2
   podFailurePolicy:
     rules:
-      # 2: usage error or shards that do not make one campaign; 3: the campaign finished and
-      # found something (outputs written). Neither changes on a retry, so the Job ends there;
-      # the pod's exit code tells them apart (docs/scale-out.md).
+      # 2: a usage error; 3: the campaign finished and found something (outputs written).
+      # Neither changes on a retry, so the Job ends there; the pod's exit code tells them
+      # apart (docs/scale-out.md). 1 (a shard missing or unreadable, shards of different
+      # campaigns, a write failure) is retried, in case the volume was briefly away.
       - action: FailJob
         onExitCodes:
           containerName: merge
