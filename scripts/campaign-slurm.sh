@@ -199,7 +199,9 @@ job_state() {
     local line state code
     if line="$(scontrol show job -o "$1" 2>/dev/null)" && [ -n "$line" ]; then
         state="$(grep -o 'JobState=[A-Z_]*' <<<"$line" | head -n 1)"
-        code="$(grep -o 'ExitCode=[0-9]*' <<<"$line" | head -n 1)"
+        # " ExitCode=", not a DerivedExitCode.
+        code="$(grep -oE '(^| )ExitCode=[0-9]*' <<<"$line" | head -n 1)"
+        code="${code# }"
         echo "${state#JobState=} ${code#ExitCode=}"
         return 0
     fi
@@ -221,7 +223,8 @@ failed_shards() {
     while IFS= read -r line; do
         task="$(grep -o 'ArrayTaskId=[^ ]*' <<<"$line" | head -n 1)"
         state="$(grep -o 'JobState=[A-Z_]*' <<<"$line" | head -n 1)"
-        code="$(grep -o 'ExitCode=[0-9:]*' <<<"$line" | head -n 1)"
+        code="$(grep -oE '(^| )ExitCode=[0-9:]*' <<<"$line" | head -n 1)"
+        code="${code# }"
         [ "${state#JobState=}" = COMPLETED ] && continue
         echo "  task ${task#ArrayTaskId=}: ${state#JobState=} exit ${code#ExitCode=}"
     done < <(scontrol show job -o "$1")
