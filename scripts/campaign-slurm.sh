@@ -24,8 +24,8 @@
 # stderr. Exit status without --wait: 0 when both jobs were submitted. With --wait it returns
 # when the merge job has ended:
 #   0  the campaign finished and found nothing;
-#   3  the campaign finished and found something (a collision, a non-finite state or a
-#      firmware refusal): the outputs are written and say what;
+#   3  the campaign finished and found something (a collision, a non-finite state, a
+#      firmware refusal, a flight stopped early): the outputs are written and say what;
 #   1  a shard or the merge failed, or the merge was cancelled because a shard failed (the
 #      failed shards are listed);
 #   2  bad arguments.
@@ -249,7 +249,7 @@ if [ "$state" = COMPLETED ] && [ "$code" = 0 ]; then
     exit 0
 fi
 if [ "$code" = 3 ] && [ "$state" = FAILED ]; then
-    note "finished, with findings: the campaign found a collision, a non-finite state or a firmware refusal; see $out/results.json"
+    note "finished, with findings: the campaign found a collision, a non-finite state, a firmware refusal or an early stop; see $out/results.json and $out/worst/"
     exit 3
 fi
 if [ "$state" = CANCELLED ]; then
