@@ -33,7 +33,9 @@ use nalgebra::Vector3;
 
 use super::draw::Draw;
 use super::spec::Campaign;
-use crate::scenario::{Airframe, ScenarioReference};
+use cbfly_core::barrier::CertLimit;
+
+use crate::scenario::{Airframe, Certification, Scenario, ScenarioReference};
 
 /// One generated scenario.
 #[derive(Debug, Clone, PartialEq)]
@@ -72,6 +74,13 @@ fn num(x: f64) -> String {
 
 fn vec3(v: Vector3<f64>) -> String {
     format!("[{}, {}, {}]", num(v.x), num(v.y), num(v.z))
+}
+
+/// k_p as written into a scenario's text.
+fn kp_of(text: &str) -> Option<f64> {
+    text.lines()
+        .find_map(|l| l.strip_prefix("kp = "))
+        .and_then(|v| v.parse().ok())
 }
 
 /// Scenario `k` of `campaign`.
@@ -398,7 +407,7 @@ pub fn scenario(campaign: &Campaign, k: u64) -> Generated {
          {reference_text}{yaw}\n[initial]\npos_ned_m = {pos}\nvel_ned_m_s = {vel}\n\
          yaw_rad = {yaw0}\n{attitude}\n[tracking]\n{tracking_text}\n[barrier]\n{barrier_gains}\
          blend_band_m2 = {blend}\n{obstacles_text}{plant_text}{airframe_text}\n[governor]\n\
-         enabled = true\n\n[evaluation]\nsettle_s = 2.0\n",
+         enabled = true\n{governor_text}\n[evaluation]\nsettle_s = 2.0\n",
         name = c.name,
         seed = c.seed,
         airframe = airframe.name(),
@@ -408,7 +417,36 @@ pub fn scenario(campaign: &Campaign, k: u64) -> Generated {
         vel = vec3(vel),
         yaw0 = num(yaw0),
         blend = num(blend),
+        governor_text = "{governor}",
     );
+    // The hierarchical quadrotor has no braking term: the governor must hold the reference
+    // before a lag the tracking law would close faster than the certified approach speed v_c
+    // (`scenario::catch_up`), so its stop error is 0.9 v_c/√k_p (and its slow error 0.4 of
+    // that), from the scenario's own certificate.
+    let governor = match (airframe, kp_of(&text)) {
+        (Airframe::QuadrotorHierarchical, Some(kp)) => {
+            match Scenario::from_toml_with(
+                &text.replace("{governor}", ""),
+                "generated",
+                Certification::Report,
+            ) {
+                Ok(sc) => match sc.safety.certificate {
+                    Some(cert) if cert.limit != CertLimit::SearchBound => {
+                        let stop = 0.9 * cert.speed_m_s / kp.sqrt();
+                        format!(
+                            "slow_error_m = {}\nstop_error_m = {}\n",
+                            num(0.4 * stop),
+                            num(stop)
+                        )
+                    }
+                    _ => String::new(),
+                },
+                Err(_) => String::new(),
+            }
+        }
+        _ => String::new(),
+    };
+    let text = text.replace("{governor}", &governor);
     Generated {
         k,
         airframe,
@@ -427,7 +465,6 @@ pub fn scenario(campaign: &Campaign, k: u64) -> Generated {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::scenario::Scenario;
 
     fn smoke() -> Campaign {
         Campaign::from_toml(include_str!("../../campaigns/smoke.toml"), "smoke.toml").unwrap()

@@ -173,8 +173,11 @@ impl Quantiles {
     }
 }
 
+/// How a figure is read off a flight.
+pub type Figure = fn(&FlightMetrics) -> Option<f64>;
+
 /// The figures whose distributions results.json gives, with how each is read off a flight.
-pub const FIGURES: [(&str, fn(&FlightMetrics) -> Option<f64>); 5] = [
+pub const FIGURES: [(&str, Figure); 5] = [
     ("min_clearance_m", |f| f.min_clearance_m),
     ("min_true_h_minus_delta_m2", |f| f.min_true_h_minus_delta_m2),
     ("clear_tracking_error_max_m", |f| {

@@ -7,6 +7,7 @@
 //! line, the field's dotted path and the rule it breaks, e.g.
 //! `example4.toml:31: obstacles[1].radius_m: must be > 0 (got -0.5)`.
 
+pub mod catch_up;
 pub mod locate;
 pub mod safety;
 pub mod schema;
@@ -431,6 +432,13 @@ impl Scenario {
                 }
                 Err(e) => return Err(e),
             };
+        match catch_up::check(&scenario) {
+            Err(e) if certification == Certification::Report => {
+                let refusal = format!("{}: {}", e.path, e.message);
+                scenario.safety.refusal.get_or_insert(refusal);
+            }
+            other => other?,
+        }
         Ok(scenario)
     }
 

@@ -1,0 +1,90 @@
+//! The tracking law's catch-up, against the certified approach speed (docs/campaign.md §6).
+//!
+//! A barrier without the braking-distance term is safe at speed only while the vehicle
+//! approaches an obstacle no faster than the certified approach speed v_c (docs/math.md §18.2);
+//! the governor keeps the *reference* at or below it. But the second-order tracking law turns
+//! a tracking error into speed of its own: with e = p − r, while the filter is idle,
+//! ë = −k_p e − k_d ė, and Theorem 1's Lyapunov function V = ½k_p‖e‖² + ½‖ė‖² has
+//! V̇ = −k_d‖ė‖² ≤ 0, so a vehicle starting at (e₀, ė₀) moves relative to the reference at up to
+//! w = √(k_p‖e₀‖² + ‖ė₀‖²) and stays within ρ = √(‖e₀‖² + ‖ė₀‖²/k_p) of it. A campaign found
+//! the hierarchical quadrotor (which has no braking term) hitting obstacles at 5–7 m/s against
+//! a certified 2.2–2.6 m/s, in two ways, each refused here:
+//!
+//! - **the start**: a held point far from the start (a step) or a large initial error, closed at
+//!   up to w > v_c while an obstacle's basin lies within ρ of the reference's start;
+//! - **the governor's lag**: the governor lets the vehicle fall behind by up to
+//!   `governor.stop_error_m` before it holds the reference (a vehicle the filter holds back at
+//!   an obstacle), and a vehicle released from such a lag catches up at up to √k_p·stop_error;
+//!   this must not exceed v_c.
+//!
+//! Airframes with the braking term (the DFL quadrotor, the point mass as recommended) are not
+//! concerned: their barrier acts as early as the vehicle's own speed requires.
+
+use cbfly_core::barrier::CertLimit;
+use cbfly_core::reference::Reference;
+use nalgebra::Vector3;
+
+use super::{FieldError, Scenario};
+
+/// The certified approach speed the check holds the catch-up to \[m/s\], when it applies: a
+/// second-order tracking law, no braking term, a finite certified speed.
+fn certified_speed(s: &Scenario) -> Option<(f64, f64)> {
+    let kp = s.file.tracking.kp?;
+    if s.safety.options.braking.is_on() || s.obstacles.is_empty() {
+        return None;
+    }
+    let c = s.safety.certificate?;
+    (c.limit != CertLimit::SearchBound && c.speed_m_s.is_finite()).then_some((c.speed_m_s, kp))
+}
+
+/// Refuses a scenario whose tracking law can outrun the certified approach speed (module
+/// header).
+pub fn check(s: &Scenario) -> Result<(), FieldError> {
+    let Some((v_c, kp)) = certified_speed(s) else {
+        return Ok(());
+    };
+    let start = s.reference.sample(0.0);
+    let e0 = Vector3::from(s.file.initial.pos_ned_m) - start.pos_ned_m;
+    let de0 = Vector3::from(s.file.initial.vel_ned_m_s) - start.vel_ned_m_s;
+    let w = (kp * e0.norm_squared() + de0.norm_squared()).sqrt();
+    let rho = (e0.norm_squared() + de0.norm_squared() / kp).sqrt();
+    let band = s.file.barrier.blend_band_m2.max(0.0);
+    if w > v_c {
+        for (i, o) in s.obstacles.iter().enumerate() {
+            let reach = (o.obstacle.delta1_m2() + band).sqrt();
+            let gap = o.obstacle.offset(&start.pos_ned_m).norm();
+            if gap <= rho + reach {
+                return Err(FieldError::new(
+                    "initial.pos_ned_m",
+                    format!(
+                        "the vehicle starts {:.2} m from the reference (a held point far away is \
+                         a step), which the tracking law closes at up to sqrt(kp e^2 + e'^2) = \
+                         {w:.2} m/s, faster than the certified approach speed {v_c:.2} m/s, and \
+                         obstacles[{i}]'s basin is within reach of that transient; the barrier \
+                         has no braking term to slow it: start closer, or fly a line to the \
+                         point (docs/campaign.md)",
+                        e0.norm()
+                    ),
+                ));
+            }
+        }
+    }
+    if s.safety.governor.is_some() {
+        let stop = s.file.governor.stop_error_m;
+        let catch_up = kp.sqrt() * stop;
+        if catch_up > v_c {
+            let bound = v_c / kp.sqrt();
+            return Err(FieldError::new(
+                "governor.stop_error_m",
+                format!(
+                    "the governor lets the vehicle lag by up to {stop} m before it holds the \
+                     reference, and the tracking law closes such a lag at up to sqrt(kp) e = \
+                     {catch_up:.2} m/s, faster than the certified approach speed {v_c:.2} m/s, \
+                     with no braking term to slow it: give governor.stop_error_m <= {bound:.3} \
+                     (and governor.slow_error_m below it; docs/campaign.md)"
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
