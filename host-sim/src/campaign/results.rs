@@ -210,6 +210,9 @@ pub struct Group {
     pub non_finite: usize,
     /// Flights whose true h − δ went below 0.
     pub true_h_below_delta: usize,
+    /// Of the flights below √δ, those whose true h stayed ≥ δ: inside the certified set all
+    /// along, nearer than √δ only as the paper's Remark 4 allows a moving vehicle.
+    pub below_sqrt_delta_with_true_h_at_least_delta: usize,
     /// Distributions over the flown flights, by figure.
     pub quantiles: BTreeMap<String, Quantiles>,
 }
@@ -236,6 +239,12 @@ impl Group {
             true_h_below_delta: flown
                 .iter()
                 .filter(|f| f.min_true_h_minus_delta_m2.is_some_and(|h| h < 0.0))
+                .count(),
+            below_sqrt_delta_with_true_h_at_least_delta: flights
+                .clone()
+                .filter(|f| f.below_sqrt_delta())
+                .filter_map(|f| f.flight)
+                .filter(|f| f.min_true_h_minus_delta_m2.is_some_and(|h| h >= 0.0))
                 .count(),
             quantiles: FIGURES
                 .iter()

@@ -90,11 +90,16 @@ impl SitlPlant {
                     .as_ref()
                     .ok_or_else(|| FieldError::missing("vehicle", "for a quadrotor"))?;
                 let (plant, state) = quadrotor::plant_and_start(v, &s.file.initial)?;
+                // The commands that hold the rotors at their starting (hover) speed: the
+                // true chain of the first record, before the firmware's first command, is
+                // then the hovering vehicle's, not one whose rotors are commanded to stop.
+                let max = v.max_rotor_speed_rad_s;
+                let motors = state.rotor_speed_rad_s.map(|w| w / max);
                 Self::Quadrotor {
                     plant,
                     state,
                     substeps: s.file.run.physics_substeps as usize,
-                    motors: [0.0; 4],
+                    motors,
                 }
             }
         })
