@@ -221,9 +221,17 @@ pub fn scenario_text(case: &Case) -> String {
         );
     }
     let governor = matches!(case.design, Design::Governor | Design::All);
+    // Without a braking term the governor must hold the reference before a lag that the
+    // tracking law (k_p = 100) would close faster than the certified approach speed
+    // (2.24 m/s here): stop_error_m <= v_c/sqrt(k_p) (`scenario::catch_up`).
+    let lag = if governor && case.airframe == Airframe::QuadrotorHierarchical {
+        "slow_error_m = 0.08\nstop_error_m = 0.2\n"
+    } else {
+        ""
+    };
     let _ = write!(
         t,
-        "\n[governor]\nenabled = {governor}\n\n[evaluation]\nsettle_s = 4.0\n"
+        "\n[governor]\nenabled = {governor}\n{lag}\n[evaluation]\nsettle_s = 4.0\n"
     );
     t
 }
