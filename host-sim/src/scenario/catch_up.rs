@@ -15,7 +15,12 @@
 //! - **the governor's lag**: the governor lets the vehicle fall behind by up to
 //!   `governor.stop_error_m` before it holds the reference (a vehicle the filter holds back at
 //!   an obstacle), and a vehicle released from such a lag catches up at up to √k_p·stop_error;
-//!   this must not exceed v_c.
+//!   this must not exceed v_c;
+//! - **the lag after a stall**: the governor slows the reference gently (at its deceleration,
+//!   through its own filter), so a vehicle stalled at an obstacle can lag by its braking
+//!   distance beyond the stop error; the catch-up after release must not reach another
+//!   obstacle's basin (the spacing (16) extended by that lag, for designs whose catch-up can
+//!   outrun v_c).
 //!
 //! Airframes with the braking term (the DFL quadrotor, the point mass as recommended) are not
 //! concerned: their barrier acts as early as the vehicle's own speed requires.
@@ -69,7 +74,50 @@ pub fn check(s: &Scenario) -> Result<(), FieldError> {
             }
         }
     }
-    if s.safety.governor.is_some() {
+    if let Some(g) = &s.safety.governor {
+        // A vehicle the filter holds back at one obstacle falls behind the reference until the
+        // governor has slowed it: by the stop error, plus the reference's braking distance at
+        // the governor's deceleration, plus what it flies while the filter on s catches up
+        // (3/λ), from the speed the approach limit allows near an obstacle. Released, it
+        // closes that lag at up to √k_p·L: another obstacle whose basin is within L of this
+        // one's is within reach of that catch-up.
+        let v = if s.safety.approach_limit {
+            s.safety.reference_speed_m_s.min(v_c)
+        } else {
+            s.safety.reference_speed_m_s
+        };
+        let lag_m = g.stop_error_m + v * v / (2.0 * g.decel_m_s2) + 3.0 * v / g.lambda_rad_s;
+        if kp.sqrt() * lag_m > v_c {
+            for (i, a) in s.obstacles.iter().enumerate() {
+                for (j, b) in s.obstacles.iter().enumerate().skip(i + 1) {
+                    let mut gap = a.obstacle.center_ned_m() - b.obstacle.center_ned_m();
+                    if a.obstacle.shape() != cbfly_core::barrier::Shape::Sphere
+                        || b.obstacle.shape() != cbfly_core::barrier::Shape::Sphere
+                    {
+                        gap.z = 0.0;
+                    }
+                    let reach_a = (a.obstacle.delta1_m2() + band).sqrt();
+                    let reach_b = (b.obstacle.delta1_m2() + band).sqrt();
+                    let between = gap.norm() - reach_a - reach_b;
+                    if between < lag_m {
+                        return Err(FieldError::new(
+                            format!("obstacles[{j}].center_ned_m"),
+                            format!(
+                                "obstacles[{i}] and obstacles[{j}]: their basins are {between:.2} \
+                                 m apart, but a vehicle held back at one can lag the reference by \
+                                 up to {lag_m:.2} m (the governor's stop error, its braking \
+                                 distance and its filter's lag at {v:.2} m/s) and closes that lag \
+                                 at up to sqrt(kp) L = {:.2} m/s, faster than the certified \
+                                 approach speed {v_c:.2} m/s, with no braking term to slow it: \
+                                 space them by more than {lag_m:.2} m beyond their basins \
+                                 (docs/campaign.md)",
+                                kp.sqrt() * lag_m
+                            ),
+                        ));
+                    }
+                }
+            }
+        }
         let stop = s.file.governor.stop_error_m;
         let catch_up = kp.sqrt() * stop;
         if catch_up > v_c {
