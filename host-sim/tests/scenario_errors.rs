@@ -296,3 +296,55 @@ fn a_tilted_dfl_start_inside_the_certified_set_is_refused() {
     assert_eq!(e.path, "initial.pos_ned_m");
     assert!(e.message.contains("initial tilt"), "{e}");
 }
+
+/// Example 3 (the hierarchical quadrotor: no braking term) with the governor on, its stop and
+/// slow errors set, and `extra` appended.
+fn example3_governed(stop_error_m: f64, extra: &str) -> String {
+    let text = include_str!("../scenarios/example3-quadrotor-hierarchical.toml");
+    let governed = text.replace(
+        "these.\nenabled = false",
+        &format!(
+            "these.\nenabled = true\nslow_error_m = {}\nstop_error_m = {stop_error_m}",
+            0.4 * stop_error_m
+        ),
+    );
+    assert_ne!(governed, text, "Example 3's [governor] table changed");
+    format!("{governed}{extra}")
+}
+
+#[test]
+fn a_catch_up_faster_than_the_certified_speed_is_refused_without_a_braking_term() {
+    // Small stop error: accepted, the certified speed is finite.
+    let ok = Scenario::from_toml(&example3_governed(0.1, ""), "ok.toml").unwrap();
+    let v_c = ok.safety.certificate.unwrap().speed_m_s;
+    assert!(v_c.is_finite() && v_c < 10.0, "{v_c}");
+    // A stop error the tracking law (kp = 100) closes at 10 x 2.5 = 25 m/s: refused.
+    let e = refused(&example3_governed(2.5, ""));
+    assert_eq!(e.path, "governor.stop_error_m");
+    assert!(e.message.contains("certified approach speed"), "{e}");
+    // A third obstacle 1.5 m beyond the first one's basin, within the lag a stall can build.
+    let near = "\n[[obstacles]]\ncenter_ned_m = [-1.6023, -2.3, -3.5]\nradius_m = 0.5\n";
+    let e = refused(&example3_governed(0.1, near));
+    assert_eq!(e.path, "obstacles[2].center_ned_m");
+    assert!(e.message.contains("can lag the reference"), "{e}");
+}
+
+#[test]
+fn a_far_held_point_with_an_obstacle_in_the_way_is_refused_without_a_braking_term() {
+    let text = example3_governed(0.1, "");
+    // Hold at the first obstacle's far side, 5.5 m from the start: a step of 5.5 m.
+    let helix = "kind = \"helix\"\ncenter_ned_m = [0.0, 0.0, -1.0]\nradius_m = 2.0\n\
+                 omega_rad_s = 0.5\ndown_rate_m_s = -0.5\nyaw = \"tangent\"";
+    assert!(text.contains(helix), "Example 3's reference changed");
+    let hold = text.replace(
+        helix,
+        "kind = \"hold\"\ncenter_ned_m = [-3.0, 2.0, -3.5]\nyaw_rad = 0.0",
+    );
+    let hold = hold.replace(
+        "pos_ned_m = [2.5, -0.5, -0.7]",
+        "pos_ned_m = [0.5, 0.5, -3.5]",
+    );
+    let e = refused(&hold);
+    assert_eq!(e.path, "initial.pos_ned_m");
+    assert!(e.message.contains("a held point far away is a step"), "{e}");
+}

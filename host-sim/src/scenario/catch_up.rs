@@ -75,6 +75,21 @@ pub fn check(s: &Scenario) -> Result<(), FieldError> {
         }
     }
     if let Some(g) = &s.safety.governor {
+        let stop = s.file.governor.stop_error_m;
+        let catch_up = kp.sqrt() * stop;
+        if catch_up > v_c {
+            let bound = v_c / kp.sqrt();
+            return Err(FieldError::new(
+                "governor.stop_error_m",
+                format!(
+                    "the governor lets the vehicle lag by up to {stop} m before it holds the \
+                     reference, and the tracking law closes such a lag at up to sqrt(kp) e = \
+                     {catch_up:.2} m/s, faster than the certified approach speed {v_c:.2} m/s, \
+                     with no braking term to slow it: give governor.stop_error_m <= {bound:.3} \
+                     (and governor.slow_error_m below it; docs/campaign.md)"
+                ),
+            ));
+        }
         // A vehicle the filter holds back at one obstacle falls behind the reference until the
         // governor has slowed it: by the stop error, plus the reference's braking distance at
         // the governor's deceleration, plus what it flies while the filter on s catches up
@@ -117,21 +132,6 @@ pub fn check(s: &Scenario) -> Result<(), FieldError> {
                     }
                 }
             }
-        }
-        let stop = s.file.governor.stop_error_m;
-        let catch_up = kp.sqrt() * stop;
-        if catch_up > v_c {
-            let bound = v_c / kp.sqrt();
-            return Err(FieldError::new(
-                "governor.stop_error_m",
-                format!(
-                    "the governor lets the vehicle lag by up to {stop} m before it holds the \
-                     reference, and the tracking law closes such a lag at up to sqrt(kp) e = \
-                     {catch_up:.2} m/s, faster than the certified approach speed {v_c:.2} m/s, \
-                     with no braking term to slow it: give governor.stop_error_m <= {bound:.3} \
-                     (and governor.slow_error_m below it; docs/campaign.md)"
-                ),
-            ));
         }
     }
     Ok(())
