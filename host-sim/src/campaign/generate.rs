@@ -67,6 +67,9 @@ fn envelope_m_s2(a: Airframe) -> f64 {
     }
 }
 
+/// Where the governor's lag settings go once the scenario's own certificate is known.
+const GOVERNOR_SLOT: &str = "# governor lag settings\n";
+
 /// A number as TOML reads it back exactly (Rust's shortest round-trip form).
 fn num(x: f64) -> String {
     format!("{x:?}")
@@ -417,7 +420,7 @@ pub fn scenario(campaign: &Campaign, k: u64) -> Generated {
         vel = vec3(vel),
         yaw0 = num(yaw0),
         blend = num(blend),
-        governor_text = "{governor}",
+        governor_text = GOVERNOR_SLOT,
     );
     // The hierarchical quadrotor has no braking term: the governor must hold the reference
     // before a lag the tracking law would close faster than the certified approach speed v_c
@@ -426,7 +429,7 @@ pub fn scenario(campaign: &Campaign, k: u64) -> Generated {
     let governor = match (airframe, kp_of(&text)) {
         (Airframe::QuadrotorHierarchical, Some(kp)) => {
             match Scenario::from_toml_with(
-                &text.replace("{governor}", ""),
+                &text.replace(GOVERNOR_SLOT, ""),
                 "generated",
                 Certification::Report,
             ) {
@@ -446,7 +449,7 @@ pub fn scenario(campaign: &Campaign, k: u64) -> Generated {
         }
         _ => String::new(),
     };
-    let text = text.replace("{governor}", &governor);
+    let text = text.replace(GOVERNOR_SLOT, &governor);
     Generated {
         k,
         airframe,

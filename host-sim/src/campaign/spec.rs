@@ -167,33 +167,9 @@ pub struct Campaign {
     pub source: String,
 }
 
-/// A refused campaign file: where and why.
-#[derive(Debug, Clone, PartialEq)]
-pub struct CampaignError {
-    /// The file.
-    pub file: String,
-    /// 1-based line, when known.
-    pub line: Option<usize>,
-    /// Dotted path of the key.
-    pub path: String,
-    /// What is wrong.
-    pub message: String,
-}
-
-impl std::fmt::Display for CampaignError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{}", self.file)?;
-        if let Some(l) = self.line {
-            write!(f, ":{l}")?;
-        }
-        if !self.path.is_empty() {
-            write!(f, ": {}", self.path)?;
-        }
-        write!(f, ": {}", self.message)
-    }
-}
-
-impl std::error::Error for CampaignError {}
+/// A refused campaign file: the file, the line, the key and why (the scenario loader's error,
+/// shown the same way).
+pub use crate::scenario::ScenarioError as CampaignError;
 
 /// The most scenarios one campaign file may ask for.
 pub const MAX_COUNT: u64 = 100_000_000;

@@ -6,12 +6,11 @@
 //! error; 3 when the campaign found something (a collision, a non-finite state, a firmware
 //! refusal, an early stop), with every output written.
 
-use std::io::{IsTerminal, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::sync::Mutex;
-use std::time::Instant;
 
+use super::progress::Progress;
 use super::sweep::format_duration;
 use super::{usage_error, CampaignArgs, CampaignCommand};
 use crate::campaign::results::{self, FlightsFile, Shard};
@@ -67,9 +66,7 @@ pub fn main(args: &CampaignArgs) -> ExitCode {
         |n| n as usize,
     );
     let range = shard.range(campaign.file.count);
-    let show = !args.quiet;
-    let tty = std::io::stderr().is_terminal();
-    if show {
+    if !args.quiet {
         eprintln!(
             "campaign {name}: scenarios {}..{} of {} (shard {}/{}) on {jobs} thread{}",
             range.start,
@@ -80,38 +77,13 @@ pub fn main(args: &CampaignArgs) -> ExitCode {
             if jobs == 1 { "" } else { "s" }
         );
     }
-    let started = Instant::now();
-    let shown = Mutex::new(0usize);
-    let progress = |done: usize, total: usize| {
-        if !show {
-            return;
-        }
-        let mut last = shown
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        // On a terminal: one updating line; otherwise a line every 10%.
-        let due = if tty {
-            done > *last
-        } else {
-            done * 10 / total.max(1) > *last * 10 / total.max(1)
-        };
-        if !due {
-            return;
-        }
-        *last = done;
-        let line = progress_line(&name, done, total, started.elapsed().as_secs_f64());
-        let mut err = std::io::stderr().lock();
-        if tty {
-            let _ = write!(err, "\r{line}  ");
-        } else {
-            let _ = writeln!(err, "{line}");
-        }
-    };
+    let bar = Progress::new(args.quiet, |done, total, elapsed_s| {
+        progress_line(&name, done, total, elapsed_s)
+    });
+    let progress = |done: usize, total: usize| bar.report(done, total);
     let file = campaign::run(&campaign, shard, jobs, &progress);
-    let wall_s = started.elapsed().as_secs_f64();
-    if show && tty {
-        eprintln!();
-    }
+    let wall_s = bar.elapsed_s();
+    bar.finish();
     let status = finish(&out, &file, false);
     let _ = writeln!(
         std::io::stdout(),

@@ -37,6 +37,7 @@ use crate::summary::FirmwareSummary;
 
 pub mod bench;
 pub mod campaign;
+pub mod progress;
 pub mod run;
 pub mod sitl;
 pub mod sweep;

@@ -3,11 +3,10 @@
 //! `out/sweep/`): sweep.json (every outcome), sweep.md (the worst case per airframe, design
 //! and speed), sweep.svg and sweep.png (the same against speed).
 
-use std::io::{IsTerminal, Write};
+use std::io::Write;
 use std::process::ExitCode;
-use std::sync::Mutex;
-use std::time::Instant;
 
+use super::progress::Progress;
 use super::SweepArgs;
 use crate::sweep;
 
@@ -44,35 +43,8 @@ pub fn main(args: &SweepArgs) -> ExitCode {
     }
     let cases = sweep::grid(args.quick);
     let show = !args.quiet;
-    let tty = std::io::stderr().is_terminal();
-    let started = Instant::now();
-    // The last count shown: cases finish out of order on several threads.
-    let shown = Mutex::new(0usize);
-    let progress = |done: usize, total: usize| {
-        if !show {
-            return;
-        }
-        let mut last = shown
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        // On a terminal: one updating line; otherwise a line every 10%.
-        let due = if tty {
-            done > *last
-        } else {
-            done * 10 / total.max(1) > *last * 10 / total.max(1)
-        };
-        if !due {
-            return;
-        }
-        *last = done;
-        let line = sweep_progress_line(done, total, started.elapsed().as_secs_f64());
-        let mut err = std::io::stderr().lock();
-        if tty {
-            let _ = write!(err, "\r{line}    ");
-        } else {
-            let _ = writeln!(err, "{line}");
-        }
-    };
+    let bar = Progress::new(args.quiet, sweep_progress_line);
+    let progress = |done: usize, total: usize| bar.report(done, total);
     let jobs = args.jobs.map_or_else(
         || std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get),
         |n| n as usize,
@@ -89,10 +61,8 @@ pub fn main(args: &SweepArgs) -> ExitCode {
         helix: sweep::run_helix(jobs),
         wind: sweep::run_wind(jobs),
     };
-    let wall_s = started.elapsed().as_secs_f64();
-    if show && tty {
-        eprintln!();
-    }
+    let wall_s = bar.elapsed_s();
+    bar.finish();
     match sweep::write_outputs(&args.out, args.quick, &outcomes, &studies) {
         Ok(files) => {
             let mut out = std::io::stdout().lock();

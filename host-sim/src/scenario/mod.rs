@@ -32,7 +32,7 @@ pub const MAX_CONTROL_RATE_HZ: f64 = 100_000.0;
 /// Capacity of the obstacle table (the firmware's, too).
 pub const MAX_OBSTACLES: usize = 32;
 
-/// A scenario that was refused.
+/// A scenario (or campaign) file that was refused.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ScenarioError {
     /// The file (or `<string>`).
