@@ -1,6 +1,7 @@
 //! The campaign's picture (histograms.svg / .png): for each figure of results.json, a
 //! histogram per airframe over the flown flights, as step lines on shared bins. The tracking
-//! error spans orders of magnitude and is binned by its decimal logarithm.
+//! error spans orders of magnitude and is binned by its decimal logarithm. The bins end at the
+//! 99th percentile; the last holds everything beyond.
 
 use super::results::{FlightsFile, Results, FIGURES};
 use crate::svg::{Figure, Panel};
@@ -37,9 +38,15 @@ pub fn histograms(results: &Results, file: &FlightsFile) -> String {
                     .collect()
             })
             .collect();
-        let all = per_airframe.iter().flatten();
-        let lo = all.clone().copied().fold(f64::INFINITY, f64::min);
-        let hi = all.copied().fold(f64::NEG_INFINITY, f64::max);
+        // Bins from the smallest value to the 99th percentile of all: the few beyond go into
+        // the last bin, so that outliers do not squash the rest into one bar.
+        let mut all: Vec<f64> = per_airframe.iter().flatten().copied().collect();
+        all.sort_by(f64::total_cmp);
+        let lo = all.first().copied().unwrap_or(f64::NAN);
+        let hi = all
+            .get((all.len() * 99 / 100).min(all.len().saturating_sub(1)))
+            .copied()
+            .unwrap_or(f64::NAN);
         let (t, unit) = title(name);
         let mut panel = Panel::new(t, unit, "flights", false);
         if lo.is_finite() && hi.is_finite() {
