@@ -199,6 +199,10 @@ class Hostile:
         hb = self.frames.pack(self.mm.MAVLink_heartbeat_message(
             self.mm.MAV_TYPE_GCS, self.mm.MAV_AUTOPILOT_INVALID, 0, 0, 4, 3))
         gcs_sock = self.gcs.conn.port
+        # Room for 4 MiB: while this process floods a port at full speed it reads the ground
+        # station's socket only between bursts, and the kernel's default buffer would drop
+        # what the firmware sent it (the firmware's own counters show no send drop).
+        gcs_sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
         gcs_to = ("127.0.0.1", c.GCS_LISTEN_PORT + args.instance)
 
         def beat():

@@ -206,13 +206,7 @@ fn check_range(path: &str, r: Range, min: f64, max: f64, open_min: bool) -> Chec
 impl Campaign {
     /// Reads and validates a campaign file.
     pub fn load(path: &std::path::Path) -> Result<Self, CampaignError> {
-        let file = path.display().to_string();
-        let source = std::fs::read_to_string(path).map_err(|e| CampaignError {
-            file: file.clone(),
-            line: None,
-            path: String::new(),
-            message: format!("cannot read: {e}"),
-        })?;
+        let (file, source) = crate::scenario::read_source(path)?;
         Self::from_toml(&source, &file)
     }
 

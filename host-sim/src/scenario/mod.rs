@@ -60,6 +60,20 @@ impl fmt::Display for ScenarioError {
 
 impl std::error::Error for ScenarioError {}
 
+/// A file's name as errors show it, and its text; an unreadable file is an error naming it.
+pub fn read_source(path: &Path) -> Result<(String, String), ScenarioError> {
+    let file = path.display().to_string();
+    match std::fs::read_to_string(path) {
+        Ok(source) => Ok((file, source)),
+        Err(e) => Err(ScenarioError {
+            file,
+            line: None,
+            path: String::new(),
+            message: format!("cannot read: {e}"),
+        }),
+    }
+}
+
 /// A field-level error before the line is known: the dotted path and the message.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FieldError {
@@ -263,13 +277,7 @@ impl Scenario {
 
     /// Reads and validates a scenario file.
     pub fn load(path: &Path) -> Result<Self, ScenarioError> {
-        let file = path.display().to_string();
-        let source = std::fs::read_to_string(path).map_err(|e| ScenarioError {
-            file: file.clone(),
-            line: None,
-            path: String::new(),
-            message: format!("cannot read: {e}"),
-        })?;
+        let (file, source) = read_source(path)?;
         Self::from_toml(&source, &file)
     }
 
