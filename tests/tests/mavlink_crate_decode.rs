@@ -249,6 +249,19 @@ fn workspace_root() -> PathBuf {
         .to_path_buf()
 }
 
+/// The host's target triple, as `rustc -vV` names it.
+fn host_triple() -> String {
+    let out = Command::new("rustc")
+        .arg("-vV")
+        .output()
+        .expect("rustc -vV runs");
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .find_map(|l| l.strip_prefix("host: "))
+        .expect("rustc -vV names the host")
+        .to_string()
+}
+
 /// The `mavlink` package's directory, from `cargo metadata`.
 fn mavlink_crate_dir() -> PathBuf {
     let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
@@ -258,6 +271,10 @@ fn mavlink_crate_dir() -> PathBuf {
             "--format-version",
             "1",
             "--offline",
+            // Only the host's dependencies: a fresh machine's cache holds no Windows-only
+            // crates (anstyle-wincon), which an unfiltered `--offline` metadata would need.
+            "--filter-platform",
+            &host_triple(),
             "--manifest-path",
         ])
         .arg(workspace_root().join("Cargo.toml"))
