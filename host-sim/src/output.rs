@@ -16,7 +16,8 @@ ref_north_m,ref_east_m,ref_down_m,yaw_rad,ref_yaw_rad,tracking_error_m,\
 cmd_north,cmd_east,cmd_down,nominal_north,nominal_east,nominal_down,\
 nearest_obstacle,obstacle_distance_m,surface_distance_m,min_h_minus_delta_m2,guaranteed_distance_m,\
 filter_active,blend_weight,thrust_n,tilt_deg,motor_0,motor_1,motor_2,motor_3,\
-speed_m_s,turn_rate_rad_s,nominal_limited,saturated,controller_flags,filter_flags";
+speed_m_s,turn_rate_rad_s,nominal_limited,saturated,controller_flags,filter_flags,\
+true_h_minus_delta_m2";
 
 /// The files written.
 #[derive(Debug, Clone)]
@@ -46,7 +47,7 @@ pub fn trajectory_csv(records: &[Record], every: usize) -> String {
             csv,
             "{:.4},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.7},\
              {:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{},{:.6},{:.6},{:.6},{:.6},{},{:.4},{:.5},{:.4},\
-             {:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{},{},{},{}",
+             {:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{},{},{},{},{:.6}",
             r.t_s,
             p[0],
             p[1],
@@ -84,7 +85,8 @@ pub fn trajectory_csv(records: &[Record], every: usize) -> String {
             u8::from(r.nominal_limited),
             u8::from(r.saturated),
             r.controller_flags,
-            r.filter_flags
+            r.filter_flags,
+            r.true_min_h_minus_delta_m2
         );
     }
     csv
