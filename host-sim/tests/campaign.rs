@@ -1,6 +1,7 @@
 //! `cbfly-sim campaign`: shards merge to exactly what one run writes; a worst case written to
 //! worst/ flies under `cbfly-sim run`'s code path as it flew in the campaign; the command line
-//! refuses a bad campaign file naming the key, and a merge with a shard missing.
+//! refuses a bad campaign file naming the key, and a merge with a shard missing; one scenario
+//! is rebuilt alone (`--scenario K`).
 //!
 //! The campaign here is the bundled smoke campaign cut to a few short flights (the debug
 //! build flies slowly); the full smoke campaign runs through Slurm in
@@ -165,4 +166,30 @@ fn a_merge_with_a_shard_missing_fails_and_writes_nothing() {
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(err.contains("missing shard(s) 1 of 3"), "{err}");
     assert!(!dir.join("merged").exists());
+}
+
+#[test]
+fn one_scenario_is_rebuilt_alone_from_the_seed_and_its_index() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/campaigns/smoke.toml");
+    let out = bin()
+        .args(["campaign", path, "--scenario", "7"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // Stdout is scenario 7's file, the text the campaign flew.
+    let campaign = Campaign::load(Path::new(path)).unwrap();
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert_eq!(text, campaign::generate::scenario(&campaign, 7).text);
+    // An index past the count is a usage error naming the range.
+    let out = bin()
+        .args(["campaign", path, "--scenario", "40"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("scenarios 0..40"), "{err}");
 }

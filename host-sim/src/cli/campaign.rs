@@ -48,6 +48,20 @@ pub fn main(args: &CampaignArgs) -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    if let Some(k) = args.scenario {
+        if k >= campaign.file.count {
+            return usage_error(
+                "campaign",
+                &format!(
+                    "--scenario {k}: the campaign has scenarios 0..{}",
+                    campaign.file.count
+                ),
+            );
+        }
+        let g = campaign::generate::scenario(&campaign, k);
+        let _ = std::io::stdout().write_all(g.text.as_bytes());
+        return ExitCode::SUCCESS;
+    }
     let shard = match args.shard.as_deref().map(Shard::parse).transpose() {
         Ok(s) => s.unwrap_or(Shard::WHOLE),
         Err(e) => return usage_error("campaign", &e),

@@ -214,6 +214,10 @@ pub struct CampaignArgs {
     /// Fly only slice I of N (0 <= I < N): scenarios [I*count/N, (I+1)*count/N).
     #[arg(long, value_name = "I/N")]
     pub shard: Option<String>,
+    /// Fly nothing: print scenario K's file (rebuilt from the seed and K alone) on stdout,
+    /// for `cbfly-sim run`.
+    #[arg(long, value_name = "K", conflicts_with_all = ["shard", "jobs", "out"])]
+    pub scenario: Option<u64>,
     /// Flights at once [default: the available parallelism].
     #[arg(long, short, value_name = "J", value_parser = clap::value_parser!(u64).range(1..))]
     pub jobs: Option<u64>,
