@@ -96,6 +96,7 @@ impl<'a> PointMassLoop<'a> {
             self.limit,
             self.scenario.dt_s,
             &self.state.chain(),
+            safety::StartRule::InCertifiedSet,
         )
     }
 }

@@ -383,6 +383,7 @@ impl<'a> QuadrotorLoop<'a> {
                 c.max_accel_m_s2(),
                 s.dt_s,
                 &[body.pos_ned_m, body.vel_ned_m_s],
+                safety::StartRule::OutsideWorkingBand,
             ),
             Controller::Dfl { controller, .. } => safety::certify(
                 &s.safety,
@@ -400,6 +401,7 @@ impl<'a> QuadrotorLoop<'a> {
                     ),
                     Vector3::zeros(),
                 ],
+                safety::StartRule::OutsideWorkingBand,
             ),
         }
     }

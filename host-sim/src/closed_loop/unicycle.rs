@@ -95,6 +95,7 @@ impl<'a> UnicycleLoop<'a> {
             self.limit,
             self.scenario.dt_s,
             &UnicycleController::chain(&pose, &self.compensator),
+            safety::StartRule::OutsideWorkingBand,
         )
     }
 }

@@ -373,9 +373,26 @@ pub fn prepare(
     })
 }
 
+/// Where a vehicle may start, relative to each obstacle's barrier h at t = 0.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StartRule {
+    /// h(0) ≥ δ: anywhere in the certified set (Theorem 1). For the point mass, whose
+    /// double integrator realises the filter's command exactly from the first tick.
+    InCertifiedSet,
+    /// h(0) > δ₁: outside the working band, where the filter is not yet engaged. For the
+    /// airframes whose input is not realised at once: the unicycle (its lateral acceleration
+    /// is at most |speed| times its turn-rate limit, so a slow or reversing robot cannot follow
+    /// the engaged filter) and the quadrotors (the rotors spin at the speeds they had, not at
+    /// the engaged filter's thrust, for a motor time constant). Inside the band the vehicle
+    /// would start on the filter with only h(0) − δ of slack for that lag (docs/campaign.md
+    /// §6).
+    OutsideWorkingBand,
+}
+
 /// The certified approach speed of `filter` and `tracking` (order `R`) over the scenario's
 /// obstacle classes (each distinct δ, δ₁), up to [`SEARCH_SPEED_M_S`]: the smallest. Also
-/// refuses a vehicle that starts inside an obstacle's certified set. None without obstacles.
+/// refuses a vehicle that starts where `start` does not allow. None without obstacles.
+#[allow(clippy::too_many_arguments)]
 pub fn certify<const R: usize>(
     safety: &Safety,
     obstacles: &[ScenarioObstacle],
@@ -384,10 +401,11 @@ pub fn certify<const R: usize>(
     max_nominal: f64,
     dt_s: f64,
     initial_chain: &[nalgebra::Vector3<f64>; R],
+    start: StartRule,
 ) -> Result<Option<Certificate<f64>>, FieldError> {
     for (i, o) in obstacles.iter().enumerate() {
-        let start = filter.apply(initial_chain, nalgebra::Vector3::zeros(), &[o.obstacle]);
-        if let Some(a) = start.diagnostics.active {
+        let at_start = filter.apply(initial_chain, nalgebra::Vector3::zeros(), &[o.obstacle]);
+        if let Some(a) = at_start.diagnostics.active {
             if a.h_minus_delta_m2 < 0.0 {
                 return Err(FieldError::new(
                     "initial.pos_ned_m",
@@ -397,6 +415,21 @@ pub fn certify<const R: usize>(
                          acceleration its initial tilt gives): the filter can only keep a \
                          vehicle in it (forward invariance, the paper's Theorem 1)",
                         a.h_minus_delta_m2
+                    ),
+                ));
+            }
+            let delta1_m2 = o.obstacle.delta1_m2();
+            if start == StartRule::OutsideWorkingBand && a.h_m2 <= delta1_m2 {
+                return Err(FieldError::new(
+                    "initial.pos_ned_m",
+                    format!(
+                        "the vehicle starts inside obstacles[{i}]'s working band (h = {:.3} \
+                         m^2 <= delta1 = {delta1_m2:.3} m^2, with its initial velocity and \
+                         tilt), on the engaged filter with {:.3} m^2 above delta: this airframe \
+                         cannot realise the filter's input from the first tick (the unicycle's \
+                         turn-rate limit at low speed, the quadrotor's rotor lag), and \
+                         Theorem 1 assumes it does; start farther away (docs/campaign.md)",
+                        a.h_m2, a.h_minus_delta_m2
                     ),
                 ));
             }
