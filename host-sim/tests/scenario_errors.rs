@@ -1,6 +1,7 @@
 //! A bad scenario file is refused with a message that names the field and its line, whatever
 //! stage finds the fault: the TOML parser, the schema, or the parameter validation.
 
+use cbfly_core::reference::Reference;
 use cbfly_sim::scenario::{Scenario, ScenarioError};
 
 const GOOD: &str = include_str!("../scenarios/example1-point-mass.toml");
@@ -347,4 +348,60 @@ fn a_far_held_point_with_an_obstacle_in_the_way_is_refused_without_a_braking_ter
     let e = refused(&hold);
     assert_eq!(e.path, "initial.pos_ned_m");
     assert!(e.message.contains("a held point far away is a step"), "{e}");
+}
+
+#[test]
+fn a_start_inside_the_working_band_is_refused_where_the_input_lags() {
+    // At rest 1.2 m from Example 1/2's last obstacle: h = 1.44 m^2, above delta = 0.5 and
+    // below delta1 = 3 (inside the working band).
+    let from = "pos_ned_m = [4.0, -2.0, 0.0]";
+    let to = "pos_ned_m = [5.5853, -3.282, 0.0]";
+    // The point mass realises the filter's command exactly: it loads.
+    Scenario::from_toml(&edited(from, to), "point.toml").unwrap();
+    // The unicycle (turn-rate limited): refused, naming the start.
+    let unicycle = include_str!("../scenarios/example2-unicycle.toml");
+    assert_eq!(unicycle.matches(from).count(), 1);
+    let e = refused(&unicycle.replacen(from, to, 1));
+    assert_eq!(e.path, "initial.pos_ned_m");
+    assert!(e.message.contains("obstacles[4]'s working band"), "{e}");
+    // The DFL quadrotor (rotor lag), 1.2 m from its first obstacle (sqrt(delta) = 0.95 m,
+    // sqrt(delta1) = 1.34 m): refused; 1.45 m away (outside the band) it loads.
+    let dfl = include_str!("../scenarios/example4-quadrotor-dfl.toml");
+    let at = |pos: &str| dfl.replace("pos_ned_m = [2.5, -0.5, -0.7]", pos);
+    Scenario::from_toml(&at("pos_ned_m = [-1.6023, -0.2531, -3.5]"), "out.toml").unwrap();
+    let e = refused(&at("pos_ned_m = [-1.6023, -0.0031, -3.5]"));
+    assert_eq!(e.path, "initial.pos_ned_m");
+    assert!(e.message.contains("working band"), "{e}");
+}
+
+#[test]
+fn a_start_transient_that_reaches_an_obstacle_along_the_moving_reference_is_refused() {
+    let ok = Scenario::from_toml(&example3_governed(0.1, ""), "ok.toml").unwrap();
+    let v_c = ok.safety.certificate.unwrap().speed_m_s;
+    // Start 0.6 m beside the reference's start (kp = 100: closed at up to 6 m/s > v_c).
+    let start = ok.reference.sample(0.0).pos_ned_m;
+    let text = example3_governed(0.1, "").replace(
+        "pos_ned_m = [2.5, -0.5, -0.7]",
+        &format!("pos_ned_m = [{}, {}, {}]", start.x + 0.6, start.y, start.z),
+    );
+    assert!(10.0 * 0.6 > v_c, "{v_c}");
+    // Without a third obstacle the transient reaches none: it loads.
+    Scenario::from_toml(&text, "clear.toml").unwrap();
+    // A small obstacle 2 m outwards of the helix where the reference is 1.2 s later (within
+    // the transient's 1.31 s, 5 time constants of the slow pole 3.8 rad/s): within
+    // rho + sqrt(delta1 + band) = 2.13 m of the path there, but 2.6 m from the start.
+    let later = ok.reference.sample(1.2).pos_ned_m;
+    let out = nalgebra::Vector3::new(later.x, later.y, 0.0).normalize() * 2.0;
+    let obstacle = later + out;
+    assert!(
+        (obstacle - start).norm() > 2.5,
+        "{}",
+        (obstacle - start).norm()
+    );
+    let e = refused(&format!(
+        "{text}\n[[obstacles]]\ncenter_ned_m = [{}, {}, {}]\nradius_m = 0.2\n",
+        obstacle.x, obstacle.y, obstacle.z
+    ));
+    assert_eq!(e.path, "initial.pos_ned_m");
+    assert!(e.message.contains("along the reference's path"), "{e}");
 }

@@ -11,7 +11,8 @@
 //! a certified 2.2–2.6 m/s, in two ways, each refused here:
 //!
 //! - **the start**: a held point far from the start (a step) or a large initial error, closed at
-//!   up to w > v_c while an obstacle's basin lies within ρ of the reference's start;
+//!   up to w > v_c while an obstacle's basin lies within ρ of the path the reference flies
+//!   during the transient (5 time constants of the slowest mode of s² + k_d s + k_p);
 //! - **the governor's lag**: the governor lets the vehicle fall behind by up to
 //!   `governor.stop_error_m` before it holds the reference (a vehicle the filter holds back at
 //!   an obstacle), and a vehicle released from such a lag catches up at up to √k_p·stop_error;
@@ -42,6 +43,17 @@ fn certified_speed(s: &Scenario) -> Option<(f64, f64)> {
     (c.limit != CertLimit::SearchBound && c.speed_m_s.is_finite()).then_some((c.speed_m_s, kp))
 }
 
+/// The decay rate of the slowest mode of s² + k_d s + k_p \[rad/s\]: the real part of the
+/// slower root.
+fn slowest_rate_rad_s(kp: f64, kd: f64) -> f64 {
+    let disc = kd * kd - 4.0 * kp;
+    if disc < 0.0 {
+        kd / 2.0
+    } else {
+        (kd - disc.sqrt()) / 2.0
+    }
+}
+
 /// Refuses a scenario whose tracking law can outrun the certified approach speed (module
 /// header).
 pub fn check(s: &Scenario) -> Result<(), FieldError> {
@@ -55,9 +67,21 @@ pub fn check(s: &Scenario) -> Result<(), FieldError> {
     let rho = (e0.norm_squared() + de0.norm_squared() / kp).sqrt();
     let band = s.file.barrier.blend_band_m2.max(0.0);
     if w > v_c {
+        // The reference moves on while the vehicle closes the error: the transient lasts
+        // until the slowest mode of ë = −k_p e − k_d ė has decayed, so check the path the
+        // reference flies in 5 of its time constants (below 1 % of the start; the governor,
+        // which slows the reference for a large error, only shortens that path).
+        let kd = s.file.tracking.kd.unwrap_or(0.0);
+        let horizon_s = 5.0 / slowest_rate_rad_s(kp, kd).max(1e-3);
+        let steps = ((horizon_s / 0.01).ceil() as usize).clamp(1, 100_000);
         for (i, o) in s.obstacles.iter().enumerate() {
             let reach = (o.obstacle.delta1_m2() + band).sqrt();
-            let gap = o.obstacle.offset(&start.pos_ned_m).norm();
+            let gap = (0..=steps)
+                .map(|n| {
+                    let t = horizon_s * n as f64 / steps as f64;
+                    o.obstacle.offset(&s.reference.sample(t).pos_ned_m).norm()
+                })
+                .fold(f64::INFINITY, f64::min);
             if gap <= rho + reach {
                 return Err(FieldError::new(
                     "initial.pos_ned_m",
@@ -65,7 +89,8 @@ pub fn check(s: &Scenario) -> Result<(), FieldError> {
                         "the vehicle starts {:.2} m from the reference (a held point far away is \
                          a step), which the tracking law closes at up to sqrt(kp e^2 + e'^2) = \
                          {w:.2} m/s, faster than the certified approach speed {v_c:.2} m/s, and \
-                         obstacles[{i}]'s basin is within reach of that transient; the barrier \
+                         obstacles[{i}]'s basin is within reach of that transient (along the \
+                         reference's path for {horizon_s:.2} s); the barrier \
                          has no braking term to slow it: start closer, or fly a line to the \
                          point (docs/campaign.md)",
                         e0.norm()
