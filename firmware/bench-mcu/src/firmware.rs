@@ -13,6 +13,12 @@ use cbfly_runtime::autopilot::Autopilot;
 use cbfly_runtime::outbox::Outbox;
 use cbfly_runtime::streams::LinkKind;
 
+/// The receive buffer of the sized image (`cbfly-footprint`) \[bytes\]: a tick's datagram
+/// with 8 obstacle reports (597 B) fits; one with 32 (1,557 B) does not, and would need a
+/// 2 KiB buffer (1 KiB more static RAM) or its frames split over two datagrams (a frame cut
+/// at a datagram's end is dropped).
+pub const RX_BUFFER_BYTES: usize = 1024;
+
 /// The interval between two HEARTBEATs \[µs\].
 pub const HEARTBEAT_INTERVAL_US: u64 = 1_000_000;
 

@@ -12,24 +12,41 @@
 //!   firmware's next poll runs the pre-arm check; step 1 ARM and DO_SET_MODE AUTO.MISSION
 //!   (COMMAND_LONG 400 and 176).
 //! - Tick k, [`Scenario::tick`], at simulator time [`T0_US`] + k·[`DT_US`]: an
-//!   OBSTACLE_DISTANCE_3D for each of the [`OBSTACLES`] spheres, ODOMETRY, HIL_SENSOR last
-//!   (the lockstep tick). The first tick engages the controller (build and certification).
+//!   OBSTACLE_DISTANCE_3D for each of the scenario's spheres ([`obstacle_ned`]; 1, 8 or 32 in
+//!   the measured runs, [`OBSTACLE_COUNTS`]), ODOMETRY, HIL_SENSOR last (the lockstep tick).
+//!   The first tick engages the controller (build and certification).
+//!
+//! Every count shares the first sphere, the one the filter acts on; the others only add to
+//! the work per tick (one more report to decode, one more barrier to evaluate).
 
 use cbfly_link::consts::mav_cmd;
 use cbfly_link::messages::{CommandLong, HilSensor, ObstacleDistance3d, Odometry};
 use cbfly_link::{encode, Header, Message, MAX_FRAME_LEN};
+use cbfly_runtime::obstacles::MAX_OBSTACLES;
 use nalgebra::Vector3;
 
 /// Simulator time of tick 0 \[µs\] (cbfly-sim's).
 pub const T0_US: u64 = 1_000_000;
 /// The tick period \[µs\]: the default `COM_RATE_HZ`, 1 kHz.
 pub const DT_US: u64 = 1_000;
-/// Obstacle spheres reported each tick.
-pub const OBSTACLES: usize = 8;
+/// The obstacle counts the runs are measured with: one sphere, eight (the count the goals
+/// are set for), and 32, as many as the firmware's table holds.
+pub const OBSTACLE_COUNTS: [usize; 3] = [1, 8, 32];
+const _: () = assert!(
+    OBSTACLE_COUNTS[2] <= MAX_OBSTACLES,
+    "the firmware's obstacle table holds fewer than the largest measured count"
+);
+/// Obstacles on the helix's circle per layer ([`obstacle_ned`]).
+pub const OBSTACLES_PER_LAYER: usize = 8;
+/// The height between two layers of obstacles \[m\]: more than twice the working radius
+/// √`CBF_DELTA1` (1.34 m at the default), so a layer above the first never engages the filter
+/// in the run.
+pub const LAYER_SPACING_M: f32 = 3.0;
 /// Set-up steps before tick 0.
 pub const SETUP_STEPS: usize = 2;
-/// The largest datagram the scenario builds \[bytes\] (one tick's frames fit with room).
-pub const DATAGRAM_BYTES: usize = 1024;
+/// The largest datagram the scenario builds \[bytes\]: one tick's frames with
+/// [`MAX_OBSTACLES`] reports (40 B each) fit with room.
+pub const DATAGRAM_BYTES: usize = 2048;
 
 /// The helix of the default parameters: centre \[m\], radius \[m\], rate \[rad/s\], down rate
 /// \[m/s\] (`REF_N/E/D`, `REF_AX_N`, `REF_OMEGA`, `REF_VD`).
@@ -107,10 +124,14 @@ pub fn helix_ned(t_s: f32) -> (Vector3<f32>, Vector3<f32>) {
     (pos, Vector3::new(-speed * s, speed * c, DOWN_RATE_M_S))
 }
 
-/// Obstacle `i`'s centre (NED \[m\]): on the helix's circle ahead of the start, from 1.1 rad
-/// on, 0.6 rad apart, alternately 0.3 m outside and inside it, at the height the vehicle has
-/// at the start. The first is about 2.3 m ahead: the filter acts from about tick 220 on.
+/// Obstacle `i`'s centre (NED \[m\]): in layers of [`OBSTACLES_PER_LAYER`] on the helix's
+/// circle ahead of the start, from 1.1 rad on, 0.6 rad apart, alternately 0.3 m outside and
+/// inside it; the first layer at the height the vehicle has at the start, each next one
+/// [`LAYER_SPACING_M`] higher (where the helix climbs to). The first is about 2.3 m ahead:
+/// the filter acts from about tick 220 on.
 pub fn obstacle_ned(i: usize) -> Vector3<f32> {
+    let layer = (i / OBSTACLES_PER_LAYER) as f32;
+    let i = i % OBSTACLES_PER_LAYER;
     let a = 1.1 + 0.6 * i as f32;
     let r = if i.is_multiple_of(2) {
         RADIUS_M + 0.3
@@ -120,7 +141,7 @@ pub fn obstacle_ned(i: usize) -> Vector3<f32> {
     Vector3::new(
         CENTER_NED_M[0] + r * libm::cosf(a),
         CENTER_NED_M[1] + r * libm::sinf(a),
-        CENTER_NED_M[2],
+        CENTER_NED_M[2] - LAYER_SPACING_M * layer,
     )
 }
 
@@ -160,17 +181,30 @@ fn command(command: u16, params: [f32; 3]) -> CommandLong {
 }
 
 /// The simulator's frames.
-#[derive(Default)]
 pub struct Scenario {
     datagram: Datagram,
+    obstacles: usize,
 }
 
 impl Scenario {
-    /// Before anything is sent.
-    pub const fn new() -> Self {
+    /// Before anything is sent, with `obstacles` spheres reported each tick.
+    ///
+    /// # Panics
+    /// When `obstacles` is more than the firmware's table holds ([`MAX_OBSTACLES`]).
+    pub const fn new(obstacles: usize) -> Self {
+        assert!(
+            obstacles <= MAX_OBSTACLES,
+            "more obstacles than the firmware's table holds"
+        );
         Self {
             datagram: Datagram::new(),
+            obstacles,
         }
+    }
+
+    /// The spheres reported each tick.
+    pub const fn obstacles(&self) -> usize {
+        self.obstacles
     }
 
     /// Set-up step `step` (< [`SETUP_STEPS`]): its datagram and its monotonic time \[µs\].
@@ -195,7 +229,7 @@ impl Scenario {
         d.clear();
         let t_us = tick_time_us(k);
         let t_s = k as f32 * (DT_US as f32 * 1e-6);
-        for i in 0..OBSTACLES {
+        for i in 0..self.obstacles {
             let c = obstacle_ned(i);
             d.push(&ObstacleDistance3d {
                 time_boot_ms: (t_us / 1000) as u32,

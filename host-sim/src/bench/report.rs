@@ -282,6 +282,24 @@ const GOALS: &[(&str, &str, f64, bool)] = &[
         0.0,
         true,
     ),
+    (
+        "firmware flash on the Cortex-M4F [bytes]",
+        "flash_bytes",
+        super::footprint::goals::FLASH_GOAL_BYTES,
+        true,
+    ),
+    (
+        "firmware RAM on the Cortex-M4F, static and worst-case stack [bytes]",
+        "ram_with_stack_bytes",
+        super::footprint::goals::RAM_GOAL_BYTES,
+        true,
+    ),
+    (
+        "a tick in flight on the Cortex-M4F, 8 obstacles, median [instructions]",
+        "m4_tick_instructions_8",
+        super::footprint::goals::TICK_GOAL_INSTRUCTIONS,
+        true,
+    ),
 ];
 
 /// The goals, each with its measured figure and whether it is met (the sections explain).
@@ -336,6 +354,8 @@ mod tests {
         figs.insert("lockstep_ticks_per_s_iceoryx2".to_string(), Some(150_000.0));
         figs.insert("rt_misses_compute_1khz".to_string(), Some(0.0));
         figs.insert("rt_misses_compute_4khz".to_string(), Some(2.0));
+        figs.insert("flash_bytes".to_string(), Some(218_608.0));
+        figs.insert("ram_with_stack_bytes".to_string(), Some(27_296.0));
         let mut md = String::new();
         goals_table(&mut md, &figs);
         let row = |name: &str| {
@@ -349,5 +369,9 @@ mod tests {
         assert!(row("rt_misses_compute_1khz").ends_with("| met |"));
         assert!(row("rt_misses_compute_4khz").ends_with("missed by 2 |"));
         assert!(row("control_step_ns_median_8").ends_with("| not measured |"));
+        // The microcontroller's: 128 KiB of flash, 32 KiB of RAM.
+        assert!(row("flash_bytes").ends_with("| ≤ 131,072 | 218,608 | missed (1.67× the target) |"));
+        assert!(row("ram_with_stack_bytes").ends_with("| met |"));
+        assert!(row("m4_tick_instructions_8").ends_with("| not measured |"));
     }
 }

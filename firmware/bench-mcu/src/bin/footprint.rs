@@ -12,8 +12,7 @@
 
 #[cfg(target_os = "none")]
 mod image {
-    use cbfly_bench_mcu::firmware::Firmware;
-    use cbfly_bench_mcu::scenario::DATAGRAM_BYTES;
+    use cbfly_bench_mcu::firmware::{Firmware, RX_BUFFER_BYTES};
     use core::hint::black_box;
     use core::panic::PanicInfo;
     use cortex_m_rt::entry;
@@ -28,8 +27,8 @@ mod image {
     #[entry]
     fn main() -> ! {
         let fw = cortex_m::singleton!(: Firmware = Firmware::new()).expect("taken once");
-        let rx =
-            cortex_m::singleton!(: [u8; DATAGRAM_BYTES] = [0; DATAGRAM_BYTES]).expect("taken once");
+        let rx = cortex_m::singleton!(: [u8; RX_BUFFER_BYTES] = [0; RX_BUFFER_BYTES])
+            .expect("taken once");
         let mut now_us = 0u64;
         loop {
             // A datagram arrived: any bytes, any length.

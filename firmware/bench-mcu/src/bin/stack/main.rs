@@ -1,7 +1,10 @@
 //! # cbfly-stack
 //!
-//! Runs the measured scenario ([`cbfly_bench_mcu::scenario`]) on the Cortex-M4F under QEMU
-//! and prints, over semihosting, one `cbfly-stack KEY=VALUE` line per figure, then exits:
+//! Runs the measured scenario ([`cbfly_bench_mcu::scenario`]) on the Cortex-M4F under QEMU,
+//! once for each obstacle count of [`OBSTACLE_COUNTS`] (1, 8, 32), each time from a fresh
+//! firmware, and prints, over semihosting, one `cbfly-stack KEY=VALUE` line per figure, then
+//! exits. The figures of the run with `n` obstacles are keyed `nN.KEY` (`n8.ticks=600`); the
+//! calibration and the painted size are common:
 //!
 //! - the stack of each cycle ([`Firmware::cycle`]: decode, tick, encode, housekeeping),
 //!   measured by painting ([`paint`]) before it and finding the deepest overwritten word
@@ -12,7 +15,8 @@
 //!   flight also the counts of two parts of it done again apart: framing the datagram (the
 //!   parser's scan and CRC checks, no message decoded) and encoding the tick's two replies
 //!   (DEBUG_FLOAT_ARRAY and HIL_ACTUATOR_CONTROLS);
-//! - what the run did: actuator messages answered, ticks with the filter active.
+//! - what the run did: actuator messages answered, ticks with the filter active, the fewest
+//!   obstacles a tick in flight had in its table, the last tick's datagram length.
 //!
 //! ```sh
 //! qemu-system-arm -cpu cortex-m4 -machine mps2-an386 -nographic \
@@ -31,7 +35,7 @@ mod paint;
 mod image {
     use super::{clock, paint};
     use cbfly_bench_mcu::firmware::{Cycle, Firmware};
-    use cbfly_bench_mcu::scenario::{Scenario, SETUP_STEPS};
+    use cbfly_bench_mcu::scenario::{Scenario, OBSTACLE_COUNTS, SETUP_STEPS};
     use cbfly_link::diag::TickDiagnostics;
     use cbfly_link::messages::HilActuatorControls;
     use cbfly_link::FrameParser;
@@ -98,10 +102,15 @@ mod image {
         })
     }
 
-    fn print_stack(key: &str, v: Option<Option<u32>>) {
+    /// Prints the run's figure `key`: `cbfly-stack nN.KEY=VALUE`.
+    fn put(n: usize, key: &str, value: impl core::fmt::Display) {
+        hprintln!("cbfly-stack n{}.{}={}", n, key, value);
+    }
+
+    fn put_stack(n: usize, key: &str, v: Option<Option<u32>>) {
         match v.flatten() {
-            Some(b) => hprintln!("cbfly-stack {}={}", key, b),
-            None => hprintln!("cbfly-stack {}=overflow", key),
+            Some(b) => put(n, key, b),
+            None => put(n, key, "overflow"),
         }
     }
 
@@ -149,23 +158,18 @@ mod image {
         n
     }
 
-    #[entry]
-    fn main() -> ! {
-        let cp = cortex_m::Peripherals::take().expect("taken once");
-        clock::start(cp.SYST);
-        let fw = cortex_m::singleton!(: Firmware = Firmware::new()).expect("taken once");
-        let sim = cortex_m::singleton!(: Scenario = Scenario::new()).expect("taken once");
-        let counts = cortex_m::singleton!(: [u32; TICKS] = [0; TICKS]).expect("taken once");
-        let decode = cortex_m::singleton!(: [u32; TICKS] = [0; TICKS]).expect("taken once");
-        let encode = cortex_m::singleton!(: [u32; TICKS] = [0; TICKS]).expect("taken once");
-        let scratch = cortex_m::singleton!(: Outbox = Outbox::default()).expect("taken once");
+    /// Per-tick SysTick counts of one run: the cycle, the framing, the encoding.
+    struct Samples {
+        cycle: [u32; TICKS],
+        decode: [u32; TICKS],
+        encode: [u32; TICKS],
+    }
 
-        hprintln!("cbfly-stack paint_bytes={}", paint::PAINT_BYTES);
-        hprintln!(
-            "cbfly-stack calibration_instructions={}",
-            clock::CALIBRATION_INSTRUCTIONS
-        );
-        hprintln!("cbfly-stack calibration_counts={}", clock::calibrate());
+    /// The set-up and [`TICKS`] ticks of the scenario with `n` obstacles, from a fresh
+    /// firmware, printing the run's figures.
+    fn fly(fw: &mut Firmware, sim: &mut Scenario, s: &mut Samples, scratch: &mut Outbox, n: usize) {
+        *fw = Firmware::new();
+        *sim = Scenario::new(n);
 
         let mut setup_stack = None;
         let mut setup_counts = 0u32;
@@ -176,53 +180,75 @@ mod image {
             setup_counts = setup_counts.max(m.counts);
             fw.clear_sent();
         }
-        print_stack("setup_stack_bytes", setup_stack);
-        hprintln!("cbfly-stack setup_counts_max={}", setup_counts);
-        hprintln!(
-            "cbfly-stack armed={}",
-            u8::from(fw.autopilot().commander().armed)
-        );
+        put_stack(n, "setup_stack_bytes", setup_stack);
+        put(n, "setup_counts_max", setup_counts);
+        put(n, "armed", u8::from(fw.autopilot().commander().armed));
 
         let mut flying_stack = None;
         let (mut actuators, mut filter_active, mut ticks) = (0u32, 0u32, 0u32);
+        let mut table_min = u32::MAX;
+        let mut datagram_bytes = 0;
         for k in 0..TICKS {
             let (d, t_us) = sim.tick(k as u32);
+            datagram_bytes = d.len();
             let m = measure(fw, d, t_us);
             ticks += m.cycle.ticks;
             filter_active += u32::from(m.cycle.diag.is_some_and(|d| d.filter_active));
             actuators += actuators_at(fw.sent(), t_us);
             fw.clear_sent();
-            counts[k] = m.counts;
-            decode[k] = clock::counted(|| frame_count(d)).1;
+            s.cycle[k] = m.counts;
+            s.decode[k] = clock::counted(|| frame_count(d)).1;
             let diag = m.cycle.diag.unwrap_or_default();
-            encode[k] = clock::counted(|| encode_replies(scratch, &diag, &[0.5; 16], t_us)).1;
+            s.encode[k] = clock::counted(|| encode_replies(scratch, &diag, &[0.5; 16], t_us)).1;
             scratch.clear();
             if k == 0 {
-                print_stack("engage_stack_bytes", Some(m.stack_bytes));
-                hprintln!("cbfly-stack engage_counts={}", m.counts);
+                put_stack(n, "engage_stack_bytes", Some(m.stack_bytes));
+                put(n, "engage_counts", m.counts);
             } else {
                 flying_stack = deepest(flying_stack, m.stack_bytes);
+                table_min = table_min.min(m.cycle.diag.map_or(0, |d| d.obstacles));
             }
         }
-        print_stack("flying_stack_bytes", flying_stack);
-        hprintln!("cbfly-stack ticks={}", ticks);
-        hprintln!("cbfly-stack actuator_frames={}", actuators);
-        hprintln!("cbfly-stack filter_active_ticks={}", filter_active);
-        let flying = &mut counts[1..];
+        put_stack(n, "flying_stack_bytes", flying_stack);
+        put(n, "ticks", ticks);
+        put(n, "actuator_frames", actuators);
+        put(n, "filter_active_ticks", filter_active);
+        put(n, "table_obstacles_min", table_min);
+        put(n, "datagram_bytes", datagram_bytes);
+        let flying = &mut s.cycle[1..];
         flying.sort_unstable();
         let q = |p: usize| flying[(flying.len() - 1) * p / 100];
-        hprintln!("cbfly-stack flying_counts_min={}", q(0));
-        hprintln!("cbfly-stack flying_counts_median={}", q(50));
-        hprintln!("cbfly-stack flying_counts_p99={}", q(99));
-        hprintln!("cbfly-stack flying_counts_max={}", q(100));
+        put(n, "flying_counts_min", q(0));
+        put(n, "flying_counts_median", q(50));
+        put(n, "flying_counts_p99", q(99));
+        put(n, "flying_counts_max", q(100));
+        put(n, "flying_decode_counts_median", median(&mut s.decode[1..]));
+        put(n, "flying_encode_counts_median", median(&mut s.encode[1..]));
+    }
+
+    #[entry]
+    fn main() -> ! {
+        let cp = cortex_m::Peripherals::take().expect("taken once");
+        clock::start(cp.SYST);
+        let fw = cortex_m::singleton!(: Firmware = Firmware::new()).expect("taken once");
+        let sim = cortex_m::singleton!(: Scenario = Scenario::new(0)).expect("taken once");
+        let samples = cortex_m::singleton!(: Samples = Samples {
+            cycle: [0; TICKS],
+            decode: [0; TICKS],
+            encode: [0; TICKS],
+        })
+        .expect("taken once");
+        let scratch = cortex_m::singleton!(: Outbox = Outbox::default()).expect("taken once");
+
+        hprintln!("cbfly-stack paint_bytes={}", paint::PAINT_BYTES);
         hprintln!(
-            "cbfly-stack flying_decode_counts_median={}",
-            median(&mut decode[1..])
+            "cbfly-stack calibration_instructions={}",
+            clock::CALIBRATION_INSTRUCTIONS
         );
-        hprintln!(
-            "cbfly-stack flying_encode_counts_median={}",
-            median(&mut encode[1..])
-        );
+        hprintln!("cbfly-stack calibration_counts={}", clock::calibrate());
+        for n in OBSTACLE_COUNTS {
+            fly(fw, sim, samples, scratch, n);
+        }
         hprintln!("cbfly-stack done=1");
         debug::exit(debug::EXIT_SUCCESS);
         loop {
