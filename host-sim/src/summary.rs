@@ -114,6 +114,8 @@ pub struct Summary {
 /// The firmware's side of a SITL run.
 #[derive(Debug, Clone, Default, Serialize, PartialEq)]
 pub struct FirmwareSummary {
+    /// What flew: `cbfly-fw (host)`, or `cbfly-mcu on QEMU mps2-an386 (Cortex-M4F)`.
+    pub runs_on: String,
     /// `lockstep` or `realtime`.
     pub timing: String,
     /// Ticks the firmware ran (its own counter, set-up tick included).

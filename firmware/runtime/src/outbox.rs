@@ -129,6 +129,15 @@ impl Outbox {
         self.buf.clear();
     }
 
+    /// Removes the first `n` queued bytes (sent), keeping the rest in order: for a link that
+    /// takes only part of the queue at once (a UART's transmit buffer).
+    pub fn consume(&mut self, n: usize) {
+        let n = n.min(self.buf.len());
+        let len = self.buf.len();
+        self.buf.copy_within(n..len, 0);
+        self.buf.truncate(len - n);
+    }
+
     /// Whether nothing is queued.
     pub fn is_empty(&self) -> bool {
         self.buf.is_empty()
@@ -143,6 +152,22 @@ impl Outbox {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn consuming_part_of_the_queue_keeps_the_rest_in_order() {
+        let mut out = Outbox::default();
+        for i in 0..3u16 {
+            out.push(&ParamValue {
+                param_index: i,
+                ..ParamValue::default()
+            });
+        }
+        let all = out.bytes().to_vec();
+        out.consume(5);
+        assert_eq!(out.bytes(), &all[5..]);
+        out.consume(all.len());
+        assert!(out.is_empty());
+    }
     use cbfly_link::messages::ParamValue;
     use cbfly_link::signing::{Accepted, Verifier};
     use cbfly_link::FrameParser;

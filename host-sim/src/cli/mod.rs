@@ -136,6 +136,26 @@ pub enum FirmwareMode {
     Spawn,
     /// Connect to a firmware started by hand (`cbfly-fw --sim SPEC`).
     External,
+    /// Start QEMU's mps2-an386 (a Cortex-M4F) with the firmware image `cbfly-mcu` and fly over
+    /// its UART (a pseudo-terminal; --transport is not used).
+    Qemu,
+}
+
+/// The QEMU firmware for `--firmware qemu` (the image given, or the one beside this build).
+pub fn qemu_firmware(
+    image: Option<&std::path::Path>,
+) -> Result<crate::sitl::bridge::Firmware, String> {
+    let image = match image {
+        Some(p) => p.to_path_buf(),
+        None => crate::sitl::qemu::default_image().ok_or_else(|| {
+            format!(
+                "--firmware qemu: no cbfly-mcu image beside this build (build it: {}; or give \
+                 --firmware-image ELF)",
+                crate::sitl::qemu::build_command()
+            )
+        })?,
+    };
+    Ok(crate::sitl::bridge::Firmware::Qemu { image })
 }
 
 const RUN_TRANSPORT_HELP: &str = "The simulator link:
@@ -166,6 +186,10 @@ pub struct RunArgs {
     /// The --sim argument for the started firmware [default: the simulator's own link].
     #[arg(long, value_name = "SPEC")]
     pub firmware_link: Option<String>,
+    /// With --firmware qemu: the Cortex-M4F image [default:
+    /// target/thumbv7em-none-eabihf/release/cbfly-mcu beside this executable's build].
+    #[arg(long, value_name = "ELF")]
+    pub firmware_image: Option<PathBuf>,
     /// Simulator and firmware both on the wall clock [default: lockstep].
     #[arg(long)]
     pub realtime: bool,
@@ -280,6 +304,10 @@ pub struct SitlArgs {
     /// The --sim argument for the started firmware [default: the simulator's own link].
     #[arg(long, value_name = "SPEC")]
     pub firmware_link: Option<String>,
+    /// With --firmware qemu: the Cortex-M4F image [default:
+    /// target/thumbv7em-none-eabihf/release/cbfly-mcu beside this executable's build].
+    #[arg(long, value_name = "ELF")]
+    pub firmware_image: Option<PathBuf>,
     /// Stop after S simulated seconds (testing) [default: run until SIGINT or SIGTERM].
     #[arg(long, value_name = "S", value_parser = positive_seconds,
           allow_negative_numbers = true)]
@@ -329,8 +357,9 @@ fn positive_speed(v: &str) -> Result<f64, String> {
 }
 
 /// The firmware's counters as summary.json's `firmware` section.
-pub fn firmware_summary(r: &FirmwareReport, timing: &str) -> FirmwareSummary {
+pub fn firmware_summary(r: &FirmwareReport, timing: &str, runs_on: &str) -> FirmwareSummary {
     FirmwareSummary {
+        runs_on: runs_on.into(),
         timing: timing.into(),
         ticks: u64::from(r.ticks),
         deadline_misses: u64::from(r.deadline_misses),

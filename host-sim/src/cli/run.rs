@@ -16,6 +16,27 @@ use crate::{closed_loop, output, summary};
 /// The SITL options for `--transport`, `--firmware`; `None` for the reference loop.
 pub fn sitl_options(a: &RunArgs) -> Result<Option<SitlOptions>, String> {
     let external = a.firmware == FirmwareMode::External;
+    if a.firmware == FirmwareMode::Qemu {
+        if a.realtime {
+            return Err("--firmware qemu flies in lockstep only: QEMU's model of the board's \
+                        UART moves about 18 KB/s (one byte per pass of its main loop), and a \
+                        simulator at 1 kHz in real time sends about 480 KB/s (docs/architecture.md)"
+                .into());
+        }
+        if a.transport != "iceoryx2" && !a.transport.starts_with("serial") {
+            return Err(format!(
+                "--firmware qemu flies over QEMU's UART; --transport {} does not apply",
+                a.transport
+            ));
+        }
+        return Ok(Some(SitlOptions {
+            link: None,
+            firmware: super::qemu_firmware(a.firmware_image.as_deref())?,
+            realtime: a.realtime,
+            verbose: !a.quiet,
+            inject_faults_every: a.inject_faults,
+        }));
+    }
     let firmware = if external {
         Firmware::External
     } else {
@@ -134,7 +155,7 @@ pub fn main(args: RunArgs) -> ExitCode {
                     } else {
                         "lockstep"
                     };
-                    let fw = firmware_summary(&run.report, timing);
+                    let fw = firmware_summary(&run.report, timing, opts.firmware.runs_on());
                     (run.records, Some(fw), run.error)
                 }
                 Err(e) => {

@@ -85,6 +85,14 @@ fn signal_name(sig: usize) -> &'static str {
 /// Runs `cbfly-sim sitl` with `args`.
 pub fn main(args: SitlArgs) -> ExitCode {
     let external = args.firmware == FirmwareMode::External;
+    if args.firmware == FirmwareMode::Qemu {
+        return usage_error(
+            "sitl",
+            "--firmware qemu: the Cortex-M4F image has the simulator link only (its UART0), no \
+             offboard or ground-station link yet; fly it with cbfly-sim run SCENARIO --firmware \
+             qemu",
+        );
+    }
     if let Some(file) = &args.signing_key {
         if external {
             return usage_error(
@@ -236,7 +244,11 @@ pub fn main(args: SitlArgs) -> ExitCode {
     };
     run.summary.transport = link.to_string();
     run.summary.link_errors = u64::from(run.report.link_errors);
-    run.summary.firmware = Some(firmware_summary(&run.report, "lockstep"));
+    run.summary.firmware = Some(firmware_summary(
+        &run.report,
+        "lockstep",
+        opts.firmware.runs_on(),
+    ));
     let json = run.summary_json(&opts, &scenario);
     // The history is already at the trajectory's rate.
     scenario.csv_every = 1;

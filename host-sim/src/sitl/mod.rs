@@ -21,6 +21,7 @@ pub mod memory;
 pub mod params;
 pub mod plant;
 pub mod process;
+pub mod qemu;
 pub mod sensors;
 pub mod setup;
 pub mod step;

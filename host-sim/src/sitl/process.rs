@@ -31,6 +31,22 @@ pub enum Firmware {
     /// Inline: run by the simulator's own thread at each send ([`super::inline`]; lockstep
     /// only).
     Inline,
+    /// The Cortex-M4F image on QEMU's mps2-an386, over its UART0 on a pseudo-terminal
+    /// ([`super::qemu`]); the simulator's link is that serial line.
+    Qemu {
+        /// The image (an ELF for thumbv7em-none-eabihf).
+        image: PathBuf,
+    },
+}
+
+impl Firmware {
+    /// What the summary says flew: the host firmware, or the MCU image on QEMU.
+    pub fn runs_on(&self) -> &'static str {
+        match self {
+            Firmware::Qemu { .. } => super::qemu::RUNS_ON,
+            _ => "cbfly-fw (host)",
+        }
+    }
 }
 
 /// The client links a started firmware opens (the offboard/API and ground-station ports).
@@ -259,6 +275,7 @@ pub fn connect(
             return Err("the inline firmware runs in lockstep only".into())
         }
         Firmware::Inline => return super::inline::connection(&[]),
+        Firmware::Qemu { image } => return qemu(image, spawn),
         _ => {}
     }
     let spec = link.ok_or("no simulator link given")?;
@@ -286,6 +303,27 @@ pub fn connect(
         datagram,
         running,
         firmware_link,
+    })
+}
+
+/// QEMU with the image, and the simulator's end of its UART.
+fn qemu(image: &std::path::Path, spawn: &SpawnArgs) -> Result<Connection, String> {
+    let (child, pty) = super::qemu::start(image, spawn.realtime, spawn.verbose)?;
+    // Killed and reaped when dropped, on an error too.
+    let running = Running::Process(child);
+    let spec = TransportSpec::Serial {
+        path: pty.clone(),
+        baud: 115_200,
+    };
+    let transport = match open(&spec, Role::Simulator) {
+        Ok(t) => t,
+        Err(e) => return Err(format!("cannot open QEMU's UART at {pty}: {e}")),
+    };
+    Ok(Connection {
+        transport,
+        datagram: false,
+        running,
+        firmware_link: format!("qemu mps2-an386 UART0 on {pty}"),
     })
 }
 

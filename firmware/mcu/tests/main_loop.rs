@@ -1,0 +1,310 @@
+//! The MCU's main loop ([`Mcu`]) driven through a mock board on the host: it answers every
+//! HIL_SENSOR with the same actuator command, to the bit, as the host's datagram cycle of the
+//! same autopilot, however the UART splits the bytes; malformed bytes are dropped and counted
+//! and change nothing; the parameter protocol answers on the link; real time ticks on the tick
+//! source and counts missed periods; the panic's last frame stops the motors.
+
+use std::cell::Cell;
+use std::collections::VecDeque;
+
+use cbfly_bench_mcu::firmware::Firmware;
+use cbfly_bench_mcu::scenario::{Scenario, SETUP_STEPS};
+use cbfly_link::messages::{HilActuatorControls, ParamRequestList, ParamSet, ParamValue};
+use cbfly_link::{encode, Frame, FrameParser, Header, Message, MAX_FRAME_LEN};
+use cbfly_mcu::board::{Clock, TickSource, Uart};
+use cbfly_mcu::firmware::{stop_motors_frame, Mcu, Timing};
+use cbfly_runtime::params;
+
+/// A UART that hands over at most `chunk` bytes per read, takes at most `room` bytes per
+/// write, and keeps everything written.
+struct MockUart {
+    rx: VecDeque<u8>,
+    chunk: usize,
+    room: usize,
+    tx: Vec<u8>,
+}
+
+impl MockUart {
+    fn new(chunk: usize) -> Self {
+        Self {
+            rx: VecDeque::new(),
+            chunk,
+            room: usize::MAX,
+            tx: Vec::new(),
+        }
+    }
+}
+
+impl Uart for MockUart {
+    fn read(&mut self, buf: &mut [u8]) -> usize {
+        let n = self.chunk.min(buf.len()).min(self.rx.len());
+        for b in buf.iter_mut().take(n) {
+            *b = self.rx.pop_front().unwrap();
+        }
+        n
+    }
+    fn write(&mut self, bytes: &[u8]) -> usize {
+        let n = bytes.len().min(self.room);
+        self.tx.extend_from_slice(&bytes[..n]);
+        n
+    }
+    fn rx_dropped(&self) -> u32 {
+        0
+    }
+}
+
+struct MockClock(Cell<u64>);
+
+impl Clock for MockClock {
+    fn now_us(&self) -> u64 {
+        self.0.get()
+    }
+}
+
+/// A tick source whose next `take_tick` returns `next`.
+#[derive(Default)]
+struct MockTicks {
+    rate_hz: Option<u32>,
+    next: Option<u32>,
+}
+
+impl TickSource for MockTicks {
+    fn start(&mut self, rate_hz: u32) {
+        self.rate_hz = Some(rate_hz);
+    }
+    fn take_tick(&mut self) -> Option<u32> {
+        self.next.take()
+    }
+}
+
+/// The frames in `bytes`.
+fn frames(bytes: &[u8]) -> Vec<Frame> {
+    let mut p = FrameParser::new();
+    let mut v = Vec::new();
+    p.push(bytes, |f| v.push(*f));
+    v
+}
+
+fn actuators(bytes: &[u8]) -> Vec<HilActuatorControls> {
+    frames(bytes)
+        .iter()
+        .filter(|f| f.message_id == HilActuatorControls::ID)
+        .map(|f| f.decode::<HilActuatorControls>().unwrap())
+        .collect()
+}
+
+fn bits(a: &HilActuatorControls) -> (u64, u64, [u32; 16], u8) {
+    (a.time_usec, a.flags, a.controls.map(f32::to_bits), a.mode)
+}
+
+/// Feeds `bytes` at `now_us` and polls until everything is read and sent.
+fn feed(mcu: &mut Mcu, uart: &mut MockUart, clock: &MockClock, bytes: &[u8], now_us: u64) {
+    clock.0.set(now_us);
+    uart.rx.extend(bytes);
+    let mut ticks = MockTicks::default();
+    while mcu.poll(uart, clock, &mut ticks) || !uart.rx.is_empty() {}
+}
+
+const TICKS: u32 = 300;
+
+/// The host's datagram cycle on the scenario: every actuator message it sends.
+fn host_cycle() -> Vec<HilActuatorControls> {
+    let mut fw = Firmware::new();
+    let mut sim = Scenario::new(8);
+    let mut out = Vec::new();
+    for step in 0..SETUP_STEPS {
+        let (d, now) = sim.setup(step);
+        let d = d.to_vec();
+        fw.cycle(&d, now);
+        out.extend(actuators(fw.sent()));
+        fw.clear_sent();
+    }
+    for k in 0..TICKS {
+        let (d, now) = sim.tick(k);
+        let d = d.to_vec();
+        fw.cycle(&d, now);
+        out.extend(actuators(fw.sent()));
+        fw.clear_sent();
+    }
+    out
+}
+
+/// The MCU loop on the same scenario, the UART giving `chunk` bytes per read and taking
+/// `room` per write, and `garbage` inserted before every datagram.
+fn mcu_loop(chunk: usize, room: usize, garbage: &[u8]) -> (Vec<HilActuatorControls>, Mcu) {
+    let mut mcu = Mcu::new(Timing::Lockstep);
+    let mut uart = MockUart::new(chunk);
+    uart.room = room;
+    let clock = MockClock(Cell::new(0));
+    let mut sim = Scenario::new(8);
+    for step in 0..SETUP_STEPS {
+        let (d, now) = sim.setup(step);
+        let mut bytes = garbage.to_vec();
+        bytes.extend_from_slice(d);
+        feed(&mut mcu, &mut uart, &clock, &bytes, now);
+    }
+    for k in 0..TICKS {
+        let (d, now) = sim.tick(k);
+        let mut bytes = garbage.to_vec();
+        bytes.extend_from_slice(d);
+        feed(&mut mcu, &mut uart, &clock, &bytes, now);
+    }
+    (actuators(&uart.tx), mcu)
+}
+
+#[test]
+fn every_hil_sensor_is_answered_with_the_host_cycles_command_to_the_bit() {
+    let host = host_cycle();
+    assert_eq!(host.len(), TICKS as usize);
+    for (chunk, room) in [(1, usize::MAX), (7, 40), (256, 1)] {
+        let (mcu, m) = mcu_loop(chunk, room, &[]);
+        assert_eq!(mcu.len(), host.len(), "chunk {chunk}");
+        for (a, b) in mcu.iter().zip(&host) {
+            assert_eq!(bits(a), bits(b), "chunk {chunk}");
+        }
+        // Lockstep: each answer carries its HIL_SENSOR's time and the lockstep flag.
+        assert!(mcu.iter().all(|a| a.flags == 1));
+        assert_eq!(m.stats().ticks, u64::from(TICKS));
+        assert_eq!(m.link_stats().errors(), 0);
+    }
+    // The motors are commanded (armed, flying), not idle.
+    assert!(host.iter().any(|a| a.controls[0] > 0.1));
+}
+
+#[test]
+fn malformed_bytes_are_dropped_and_counted_and_change_nothing() {
+    let host = host_cycle();
+    // Noise, a stray start byte and a frame whose checksum is broken.
+    let mut frame = [0u8; MAX_FRAME_LEN];
+    let header = Header {
+        system_id: 1,
+        component_id: 200,
+        sequence: 0,
+    };
+    let n = encode(header, &ParamRequestList::default(), &mut frame);
+    let mut garbage = vec![0x00, 0x13, 0x37, 0xFD, 0x42, 0x99];
+    let mut broken = frame[..n].to_vec();
+    broken[n - 1] ^= 0xFF;
+    garbage.extend_from_slice(&broken);
+    let (mcu, m) = mcu_loop(13, 100, &garbage);
+    assert_eq!(mcu.len(), host.len());
+    for (a, b) in mcu.iter().zip(&host) {
+        assert_eq!(bits(a), bits(b));
+    }
+    let errors = m.link_stats().errors();
+    assert!(
+        errors >= TICKS + SETUP_STEPS as u32,
+        "{errors} errors counted"
+    );
+}
+
+fn param_id(name: &str) -> [u8; 16] {
+    let mut id = [0u8; 16];
+    id[..name.len()].copy_from_slice(name.as_bytes());
+    id
+}
+
+fn to_bytes<M: Message>(m: &M) -> Vec<u8> {
+    let mut frame = [0u8; MAX_FRAME_LEN];
+    let header = Header {
+        system_id: 255,
+        component_id: 190,
+        sequence: 0,
+    };
+    let n = encode(header, m, &mut frame);
+    frame[..n].to_vec()
+}
+
+fn param_values(bytes: &[u8]) -> Vec<ParamValue> {
+    frames(bytes)
+        .iter()
+        .filter(|f| f.message_id == ParamValue::ID)
+        .map(|f| f.decode::<ParamValue>().unwrap())
+        .collect()
+}
+
+#[test]
+fn the_parameter_protocol_answers_on_the_link() {
+    let mut mcu = Mcu::new(Timing::Lockstep);
+    let mut uart = MockUart::new(64);
+    let clock = MockClock(Cell::new(1_000));
+    let list = ParamRequestList {
+        target_system: 1,
+        target_component: 1,
+    };
+    // The list may be sent over several polls (the protocol paces it): poll until it stops.
+    uart.rx.extend(to_bytes(&list));
+    let mut ticks = MockTicks::default();
+    for i in 0..2_000 {
+        clock.0.set(1_000 + i * 1_000);
+        mcu.poll(&mut uart, &clock, &mut ticks);
+    }
+    let values = param_values(&uart.tx);
+    let mut seen: Vec<u16> = values.iter().map(|v| v.param_index).collect();
+    seen.sort_unstable();
+    seen.dedup();
+    assert_eq!(seen.len(), params::COUNT, "every index sent");
+    assert!(values
+        .iter()
+        .all(|v| usize::from(v.param_count) == params::COUNT));
+    uart.tx.clear();
+    // A valid value is taken and echoed; one out of its range is refused, echoing the old.
+    let set = |value: f32| ParamSet {
+        param_value: value,
+        target_system: 1,
+        target_component: 1,
+        param_id: param_id("COM_STATE_LOSS"),
+        param_type: 9,
+    };
+    uart.rx.extend(to_bytes(&set(0.7)));
+    uart.rx.extend(to_bytes(&set(1e9)));
+    for _ in 0..10 {
+        mcu.poll(&mut uart, &clock, &mut ticks);
+    }
+    let echoes: Vec<f32> = param_values(&uart.tx)
+        .iter()
+        .filter(|v| v.param_id == param_id("COM_STATE_LOSS"))
+        .map(|v| v.param_value)
+        .collect();
+    assert_eq!(echoes, vec![0.7, 0.7]);
+    assert_eq!(
+        mcu.autopilot().params().get(params::Id::COM_STATE_LOSS),
+        0.7
+    );
+}
+
+#[test]
+fn real_time_ticks_on_the_tick_source_and_counts_missed_periods() {
+    let mut mcu = Mcu::new(Timing::RealTime);
+    let mut uart = MockUart::new(256);
+    let clock = MockClock(Cell::new(5_000));
+    let mut ticks = MockTicks::default();
+    // No period elapsed: no tick. The source is started at COM_RATE_HZ.
+    mcu.poll(&mut uart, &clock, &mut ticks);
+    assert_eq!(ticks.rate_hz, Some(1000));
+    assert!(actuators(&uart.tx).is_empty());
+    // One on time, then one after two missed periods.
+    ticks.next = Some(0);
+    mcu.poll(&mut uart, &clock, &mut ticks);
+    clock.0.set(8_000);
+    ticks.next = Some(2);
+    mcu.poll(&mut uart, &clock, &mut ticks);
+    let a = actuators(&uart.tx);
+    assert_eq!(a.len(), 2);
+    // Stamped with the board's clock, without the lockstep flag.
+    assert_eq!((a[0].time_usec, a[1].time_usec), (5_000, 8_000));
+    assert!(a.iter().all(|a| a.flags == 0));
+    assert_eq!(mcu.stats().deadline_misses, 2);
+    assert_eq!(mcu.stats().ticks, 2);
+}
+
+#[test]
+fn the_last_frame_of_a_failing_firmware_stops_every_motor() {
+    let mut frame = [0u8; MAX_FRAME_LEN];
+    let n = stop_motors_frame(42, &mut frame);
+    let a = actuators(&frame[..n]);
+    assert_eq!(a.len(), 1);
+    assert_eq!(a[0].time_usec, 42);
+    assert_eq!(a[0].flags, 1);
+    assert!(a[0].controls.iter().all(|&c| c == 0.0));
+}
