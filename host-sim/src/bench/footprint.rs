@@ -51,6 +51,9 @@ pub const FIGURES: &[&str] = &[
     "flying_tick_stack_bytes",
     "setup_stack_bytes",
     "core_flash_bytes",
+    "mcu_flash_bytes",
+    "mcu_ram_bytes",
+    "mcu_ram_with_stack_bytes",
     "m4_tick_instructions_1",
     "m4_tick_instructions_8",
     "m4_tick_instructions_32",
@@ -108,6 +111,7 @@ pub fn run(ctx: &mut Ctx) -> Result<SectionReport, String> {
     let firmware = read(image::FOOTPRINT)?.ok_or("no cbfly-footprint image")?;
     let core = read(image::CORE)?;
     let measuring = read(image::STACK)?;
+    let flying = read(image::FLYING)?;
     let components = symbols::flash_by_component(&firmware);
 
     let mcu = match elfs.get(image::STACK) {
@@ -133,7 +137,7 @@ pub fn run(ctx: &mut Ctx) -> Result<SectionReport, String> {
         check_run(m)?;
     }
 
-    r.figures = figures(&firmware, core.as_ref(), run_ref);
+    r.figures = figures(&firmware, core.as_ref(), flying.as_ref(), run_ref);
     let goal_rows = goals::evaluate(&r.figures);
     for line in goals::lines(&goal_rows) {
         ctx.progress(&line);
@@ -146,6 +150,7 @@ pub fn run(ctx: &mut Ctx) -> Result<SectionReport, String> {
         &firmware,
         core.as_ref(),
         measuring.as_ref(),
+        flying.as_ref(),
         &components,
         mcu.as_ref().map(|(m, _)| m),
         &goal_rows,
@@ -186,7 +191,12 @@ pub fn run(ctx: &mut Ctx) -> Result<SectionReport, String> {
 
 /// Every figure of [`FIGURES`], in its order: the sizes from the ELF files, the rest from
 /// the run when there is one (`None` otherwise).
-fn figures(firmware: &Elf, core: Option<&Elf>, m: Option<&McuRun>) -> Vec<(String, Option<f64>)> {
+fn figures(
+    firmware: &Elf,
+    core: Option<&Elf>,
+    flying: Option<&Elf>,
+    m: Option<&McuRun>,
+) -> Vec<(String, Option<f64>)> {
     let b = |v: Option<u64>| v.map(|b| b as f64);
     let worst = m.and_then(McuRun::worst_stack_bytes);
     let by_count = |name: &str, f: &dyn Fn(&ObstacleRun) -> Option<f64>| {
@@ -218,6 +228,12 @@ fn figures(firmware: &Elf, core: Option<&Elf>, m: Option<&McuRun>) -> Vec<(Strin
             b(m.and_then(McuRun::setup_stack_bytes)),
         ),
         ("core_flash_bytes".into(), b(core.map(Elf::flash_bytes))),
+        ("mcu_flash_bytes".into(), b(flying.map(Elf::flash_bytes))),
+        ("mcu_ram_bytes".into(), b(flying.map(Elf::ram_bytes))),
+        (
+            "mcu_ram_with_stack_bytes".into(),
+            b(flying.zip(worst).map(|(f, s)| f.ram_bytes() + s)),
+        ),
     ];
     out.extend(by_count("m4_tick_instructions", &|r| {
         Some(r.median_instructions())
@@ -398,6 +414,7 @@ fn markdown(
     firmware: &Elf,
     core: Option<&Elf>,
     measuring: Option<&Elf>,
+    flying: Option<&Elf>,
     components: &[(String, u64)],
     mcu: Result<&McuRun, &String>,
     goal_rows: &[GoalRow],
@@ -456,6 +473,15 @@ fn markdown(
     }
     if let Some(m) = measuring {
         row(&format!("measuring image (`{}`)", image::STACK), m);
+    }
+    if let Some(f) = flying {
+        row(
+            &format!(
+                "flying image (`{}`: the cycle, the UART driver and its rings, SysTick)",
+                image::FLYING
+            ),
+            f,
+        );
     }
     md.push('\n');
     if let Some(c) = core {
@@ -741,7 +767,7 @@ mod tests {
     fn the_figures_are_the_declared_names_in_order_from_the_run() {
         let elf = tiny();
         let m = mcu_run();
-        let figs = figures(&elf, Some(&elf), Some(&m));
+        let figs = figures(&elf, Some(&elf), Some(&elf), Some(&m));
         let names: Vec<&str> = figs.iter().map(|(n, _)| n.as_str()).collect();
         assert_eq!(names, FIGURES);
         let get = |n: &str| figs.iter().find(|(k, _)| k == n).unwrap().1;
@@ -765,7 +791,7 @@ mod tests {
     fn a_figure_not_measured_is_none_never_zero() {
         let elf = tiny();
         // No run: only the sizes.
-        let figs = figures(&elf, None, None);
+        let figs = figures(&elf, None, None, None);
         for (k, v) in &figs {
             match k.as_str() {
                 "flash_bytes" | "ram_bytes" => assert!(v.is_some(), "{k}"),
@@ -776,7 +802,7 @@ mod tests {
         let mut m = mcu_run();
         m.runs.pop();
         m.runs[0].setup_stack_bytes = None;
-        let figs = figures(&elf, Some(&elf), Some(&m));
+        let figs = figures(&elf, Some(&elf), Some(&elf), Some(&m));
         let get = |n: &str| figs.iter().find(|(k, _)| k == n).unwrap().1;
         assert_eq!(get("m4_tick_instructions_32"), None);
         assert_eq!(get("m4_loop_rate_hz_168mhz_32"), None);
@@ -809,8 +835,17 @@ mod tests {
         let elf = tiny();
         let comps = symbols::flash_by_component(&elf);
         let why = "qemu-system-arm is not installed".to_string();
-        let rows = goals::evaluate(&figures(&elf, Some(&elf), None));
-        let md = markdown(&elf, Some(&elf), None, &comps, Err(&why), &rows, None);
+        let rows = goals::evaluate(&figures(&elf, Some(&elf), Some(&elf), None));
+        let md = markdown(
+            &elf,
+            Some(&elf),
+            None,
+            Some(&elf),
+            &comps,
+            Err(&why),
+            &rows,
+            None,
+        );
         assert!(md.contains("**112 B of flash**"), "{md}");
         assert!(md.contains("**312 B of static RAM**"));
         assert!(md.contains("| cbfly-core | 40 B | 35.7 % |"));
@@ -825,8 +860,17 @@ mod tests {
         let elf = tiny();
         let comps = symbols::flash_by_component(&elf);
         let m = mcu_run();
-        let rows = goals::evaluate(&figures(&elf, Some(&elf), Some(&m)));
-        let md = markdown(&elf, Some(&elf), None, &comps, Ok(&m), &rows, None);
+        let rows = goals::evaluate(&figures(&elf, Some(&elf), Some(&elf), Some(&m)));
+        let md = markdown(
+            &elf,
+            Some(&elf),
+            None,
+            Some(&elf),
+            &comps,
+            Ok(&m),
+            &rows,
+            None,
+        );
         // 8 obstacles: 39,200 = 22,000 framing + 5,680 encoding + 11,520 rest; the longest
         // 41,600, so 168e6 / 41,600 = 4,038 Hz.
         assert!(

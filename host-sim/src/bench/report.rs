@@ -300,6 +300,18 @@ const GOALS: &[(&str, &str, f64, bool)] = &[
         super::footprint::goals::TICK_GOAL_INSTRUCTIONS,
         true,
     ),
+    (
+        "the flying image's flash (cbfly-mcu, UART driver included) [bytes]",
+        "mcu_flash_bytes",
+        super::footprint::goals::FLASH_GOAL_BYTES,
+        true,
+    ),
+    (
+        "the flying image's RAM, static and worst-case stack [bytes]",
+        "mcu_ram_with_stack_bytes",
+        super::footprint::goals::RAM_GOAL_BYTES,
+        true,
+    ),
 ];
 
 /// The goals, each with its measured figure and whether it is met (the sections explain).

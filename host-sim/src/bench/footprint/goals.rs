@@ -32,7 +32,7 @@ pub struct Goal {
 }
 
 /// The goals, in the order.
-pub const GOALS: [Goal; 3] = [
+pub const GOALS: [Goal; 5] = [
     Goal {
         what: "flash of the firmware cycle",
         figure: "flash_bytes",
@@ -53,6 +53,20 @@ pub const GOALS: [Goal; 3] = [
         limit: TICK_GOAL_INSTRUCTIONS,
         limit_text: None,
         unit: "instructions",
+    },
+    Goal {
+        what: "flash of the flying image (cbfly-mcu)",
+        figure: "mcu_flash_bytes",
+        limit: FLASH_GOAL_BYTES,
+        limit_text: Some("128 KiB"),
+        unit: "B",
+    },
+    Goal {
+        what: "RAM of the flying image: static RAM and the worst-case stack",
+        figure: "mcu_ram_with_stack_bytes",
+        limit: RAM_GOAL_BYTES,
+        limit_text: Some("32 KiB"),
+        unit: "B",
     },
 ];
 
@@ -258,6 +272,9 @@ mod tests {
         assert_eq!(GOALS[0].limit, 131_072.0);
         assert_eq!(GOALS[1].limit, 32_768.0);
         assert_eq!(GOALS[2].limit, 10_000.0);
+        // The flying image is held to the same flash and RAM.
+        assert_eq!(GOALS[3].limit, 131_072.0);
+        assert_eq!(GOALS[4].limit, 32_768.0);
     }
 
     #[test]
@@ -268,7 +285,9 @@ mod tests {
             ("m4_tick_instructions_8".to_string(), None),
         ];
         let rows = evaluate(&figures);
-        assert_eq!(rows.len(), 3);
+        // The flying image's two goals are not in these figures: unmeasured.
+        assert_eq!(rows.len(), 5);
+        assert_eq!((rows[3].gap, rows[4].gap), (None, None));
         assert!(rows[0].gap.is_some_and(|g| !g.met()));
         assert!(rows[1].gap.is_some_and(|g| g.met()));
         assert_eq!(rows[2].gap, None);
@@ -291,7 +310,7 @@ mod tests {
         );
 
         let text = lines(&rows);
-        assert_eq!(text.len(), 3);
+        assert_eq!(text.len(), 5);
         assert!(text[0].contains("MISSED"), "{}", text[0]);
         assert!(text[1].contains("met"), "{}", text[1]);
         assert!(text[2].ends_with("not measured"), "{}", text[2]);

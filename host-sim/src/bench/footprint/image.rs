@@ -1,5 +1,6 @@
 //! Building the bare-metal images with cargo and finding their ELF files: `cargo build
-//! --release --target thumbv7em-none-eabihf -p cbfly-bench-mcu -p cbfly-link-check` from the
+//! --release --target thumbv7em-none-eabihf -p cbfly-bench-mcu -p cbfly-link-check -p
+//! cbfly-mcu` from the
 //! repository (a no-op when they are up to date), with cargo's JSON messages naming each
 //! executable it produced.
 
@@ -10,13 +11,16 @@ use std::process::Command;
 /// The target.
 pub const TARGET: &str = "thumbv7em-none-eabihf";
 /// The packages built.
-pub const PACKAGES: &[&str] = &["cbfly-bench-mcu", "cbfly-link-check"];
+pub const PACKAGES: &[&str] = &["cbfly-bench-mcu", "cbfly-link-check", "cbfly-mcu"];
 /// The image whose sections are the firmware's footprint.
 pub const FOOTPRINT: &str = "cbfly-footprint";
 /// The image that measures stack and instructions under QEMU.
 pub const STACK: &str = "cbfly-stack";
 /// The control core alone (every `f32` path, no runtime).
 pub const CORE: &str = "cbfly-link-check";
+/// The flying image: the cycle with the board's UART driver, rings and SysTick
+/// (`firmware/mcu`, what `cbfly-sim run --firmware qemu` flies).
+pub const FLYING: &str = "cbfly-mcu";
 
 /// The command line, as the page shows it.
 pub fn command_line() -> String {
@@ -60,7 +64,7 @@ pub fn build(repo: &Path) -> Result<(BTreeMap<String, PathBuf>, Option<String>),
     let failure = match cmd.output() {
         Ok(out) if out.status.success() => {
             let found = executables(&String::from_utf8_lossy(&out.stdout));
-            return match [FOOTPRINT, STACK, CORE]
+            return match [FOOTPRINT, STACK, CORE, FLYING]
                 .iter()
                 .find(|n| !found.contains_key(**n))
             {
@@ -137,7 +141,7 @@ not json
     fn the_command_line_names_the_target_and_every_package() {
         assert_eq!(
             command_line(),
-            "cargo build --release --target thumbv7em-none-eabihf -p cbfly-bench-mcu -p cbfly-link-check"
+            "cargo build --release --target thumbv7em-none-eabihf -p cbfly-bench-mcu -p cbfly-link-check -p cbfly-mcu"
         );
     }
 }
