@@ -1,10 +1,11 @@
-//! On the bare-metal target, hands cortex-m-rt this crate's memory map (memory.x, found on the
-//! linker's search path) and links the images with cortex-m-rt's link.x.
+//! On the bare-metal target, hands cortex-m-rt the building crate's memory map (its memory.x,
+//! found on the linker's search path) and links the images with cortex-m-rt's link.x. Shared
+//! by firmware/bench-mcu and firmware/mcu (`build = "../bench-mcu/build.rs"`); cargo rebuilds
+//! when this script changes, and it asks to rerun when memory.x does.
 use std::path::PathBuf;
 
 fn main() {
     println!("cargo:rerun-if-changed=memory.x");
-    println!("cargo:rerun-if-changed=build.rs");
     if std::env::var("CARGO_CFG_TARGET_OS").as_deref() != Ok("none") {
         return;
     }
