@@ -147,10 +147,12 @@ pub fn run(ctx: &mut Ctx) -> Result<SectionReport, String> {
     }
 
     r.markdown = markdown(
-        &firmware,
-        core.as_ref(),
-        measuring.as_ref(),
-        flying.as_ref(),
+        &Images {
+            firmware: &firmware,
+            core: core.as_ref(),
+            measuring: measuring.as_ref(),
+            flying: flying.as_ref(),
+        },
         &components,
         mcu.as_ref().map(|(m, _)| m),
         &goal_rows,
@@ -410,16 +412,27 @@ fn ins(n: f64) -> String {
     fmt(Some(n), 0)
 }
 
+/// The ELF files sized: the firmware cycle, and those that were built.
+struct Images<'a> {
+    firmware: &'a Elf,
+    core: Option<&'a Elf>,
+    measuring: Option<&'a Elf>,
+    flying: Option<&'a Elf>,
+}
+
 fn markdown(
-    firmware: &Elf,
-    core: Option<&Elf>,
-    measuring: Option<&Elf>,
-    flying: Option<&Elf>,
+    images: &Images,
     components: &[(String, u64)],
     mcu: Result<&McuRun, &String>,
     goal_rows: &[GoalRow],
     note: Option<&str>,
 ) -> String {
+    let Images {
+        firmware,
+        core,
+        measuring,
+        flying,
+    } = *images;
     let mut md = String::new();
     if let Some(n) = note {
         let _ = writeln!(md, "**Note**: {n}.\n");
@@ -836,16 +849,13 @@ mod tests {
         let comps = symbols::flash_by_component(&elf);
         let why = "qemu-system-arm is not installed".to_string();
         let rows = goals::evaluate(&figures(&elf, Some(&elf), Some(&elf), None));
-        let md = markdown(
-            &elf,
-            Some(&elf),
-            None,
-            Some(&elf),
-            &comps,
-            Err(&why),
-            &rows,
-            None,
-        );
+        let images = Images {
+            firmware: &elf,
+            core: Some(&elf),
+            measuring: None,
+            flying: Some(&elf),
+        };
+        let md = markdown(&images, &comps, Err(&why), &rows, None);
         assert!(md.contains("**112 B of flash**"), "{md}");
         assert!(md.contains("**312 B of static RAM**"));
         assert!(md.contains("| cbfly-core | 40 B | 35.7 % |"));
@@ -861,16 +871,13 @@ mod tests {
         let comps = symbols::flash_by_component(&elf);
         let m = mcu_run();
         let rows = goals::evaluate(&figures(&elf, Some(&elf), Some(&elf), Some(&m)));
-        let md = markdown(
-            &elf,
-            Some(&elf),
-            None,
-            Some(&elf),
-            &comps,
-            Ok(&m),
-            &rows,
-            None,
-        );
+        let images = Images {
+            firmware: &elf,
+            core: Some(&elf),
+            measuring: None,
+            flying: Some(&elf),
+        };
+        let md = markdown(&images, &comps, Ok(&m), &rows, None);
         // 8 obstacles: 39,200 = 22,000 framing + 5,680 encoding + 11,520 rest; the longest
         // 41,600, so 168e6 / 41,600 = 4,038 Hz.
         assert!(
