@@ -3,7 +3,7 @@
 //! pseudo-terminal). `cbfly-sim run --firmware qemu` flies Example 4 with no collision and to
 //! the bit as the host firmware does (the same libm: every actuator command identical); a
 //! flood of malformed frames is dropped, counted and changes nothing; pymavlink talks the
-//! parameter protocol straight over the UART.
+//! parameter protocol straight over the UART; in real-time mode the image ticks on SysTick.
 //!
 //! Needs `qemu-system-arm` (Debian's package; scripts/test installs it) and the thumbv7em
 //! target (the test builds the image with cargo).
@@ -14,6 +14,9 @@ use std::sync::OnceLock;
 
 use cbfly_link::messages::HilActuatorControls;
 use cbfly_link::{FrameParser, Message};
+
+mod support;
+use support::python;
 
 const SIM: &str = env!("CARGO_BIN_EXE_cbfly-sim");
 /// Seconds of Example 4 flown (QEMU's UART model takes one byte per main-loop pass, so a
@@ -168,18 +171,6 @@ fn example4_flies_on_the_mcu_as_on_the_host_to_the_bit_and_survives_a_malformed_
     );
 }
 
-fn python() -> PathBuf {
-    if let Some(p) = std::env::var_os("CBFLY_PYTHON") {
-        return p.into();
-    }
-    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python");
-    assert!(
-        venv.exists(),
-        "no Python with pymavlink: run scripts/setup-python (or set CBFLY_PYTHON)"
-    );
-    venv
-}
-
 /// pymavlink on the UART: the whole parameter list, a value set and echoed, a value out of its
 /// range refused (the old one echoed), and after a burst of garbage bytes the firmware still
 /// answers.
@@ -248,4 +239,56 @@ fn pymavlink_speaks_the_parameter_protocol_over_the_uart() {
         "{r}"
     );
     assert!(r["after"].as_array().unwrap().iter().any(close), "{r}");
+}
+
+/// The image in real-time mode (`-append realtime`): with no simulator traffic at all, it ticks
+/// on SysTick at `COM_RATE_HZ` (1 kHz) and answers each tick on the UART.
+#[test]
+fn in_real_time_the_image_ticks_on_systick_with_no_simulator_traffic() {
+    use cbfly_link::transport::{open, Role, TransportSpec};
+    let (child, pty) = cbfly_sim::sitl::qemu::start(image(), true, false).expect("QEMU starts");
+    let _running = cbfly_sim::sitl::process::Running::Process(child);
+    let mut link = open(
+        &TransportSpec::Serial {
+            path: pty,
+            baud: 115_200,
+        },
+        Role::Simulator,
+    )
+    .expect("the UART opens");
+    let mut parser = FrameParser::new();
+    let mut commands: Vec<HilActuatorControls> = Vec::new();
+    let mut buf = [0u8; 4096];
+    // Read until 300 actuator messages came (QEMU's start and the UART's pace aside, about
+    // 0.3 s of the image's time); the bound only keeps a broken image from hanging the test.
+    let give_up = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    while commands.len() < 300 && std::time::Instant::now() < give_up {
+        let _ = link.wait_readable(std::time::Duration::from_millis(100));
+        let n = link.recv(&mut buf).expect("the UART reads");
+        parser.push(&buf[..n], |f| {
+            if f.message_id == HilActuatorControls::ID {
+                commands.push(f.decode().unwrap());
+            }
+        });
+    }
+    assert!(
+        commands.len() >= 300,
+        "{} actuator messages",
+        commands.len()
+    );
+    // Real time: no lockstep flag, stamped with the board's clock, always forward.
+    assert!(commands.iter().all(|c| c.flags == 0));
+    assert!(commands.windows(2).all(|w| w[1].time_usec > w[0].time_usec));
+    // One tick per SysTick period: on the image's own clock the ticks are 1,000 µs apart (the
+    // median spacing; a period missed when the host is loaded makes a longer one).
+    let mut gaps: Vec<u64> = commands
+        .windows(2)
+        .map(|w| w[1].time_usec - w[0].time_usec)
+        .collect();
+    gaps.sort_unstable();
+    let median = gaps[gaps.len() / 2];
+    assert!(
+        (900..=1_100).contains(&median),
+        "median spacing {median} µs"
+    );
 }

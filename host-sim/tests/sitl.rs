@@ -15,6 +15,9 @@ use cbfly_link::messages::Statustext;
 use cbfly_link::FrameParser;
 use cbfly_sim::bench::lockstep::pty::PtyPair;
 
+mod support;
+use support::python;
+
 const SIM: &str = env!("CARGO_BIN_EXE_cbfly-sim");
 
 fn scenario(name: &str) -> PathBuf {
@@ -473,18 +476,6 @@ fn a_real_time_run_reports_its_deadline_statistics() {
         s["tracking_rmse_m"].as_f64().is_some_and(|e| e > 0.0),
         "{s}"
     );
-}
-
-fn python() -> PathBuf {
-    if let Some(p) = std::env::var_os("CBFLY_PYTHON") {
-        return p.into();
-    }
-    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python");
-    assert!(
-        venv.exists(),
-        "no Python with pymavlink: run scripts/setup-python (or set CBFLY_PYTHON)"
-    );
-    venv
 }
 
 #[test]
