@@ -3,7 +3,8 @@
 //! pseudo-terminal). `cbfly-sim run --firmware qemu` flies Example 4 with no collision and to
 //! the bit as the host firmware does (the same libm: every actuator command identical); a
 //! flood of malformed frames is dropped, counted and changes nothing; pymavlink talks the
-//! parameter protocol straight over the UART; in real-time mode the image ticks on SysTick.
+//! parameter protocol straight over the UART; the fence arrives over the mission protocol on it;
+//! in real-time mode the image ticks on SysTick.
 //!
 //! Needs `qemu-system-arm` (Debian's package; scripts/test installs it) and the thumbv7em
 //! target (the test builds the image with cargo).
@@ -13,7 +14,7 @@ use std::process::{Command, Output, Stdio};
 use std::sync::OnceLock;
 
 use cbfly_link::messages::HilActuatorControls;
-use cbfly_link::{FrameParser, Message};
+use cbfly_link::{Frame, FrameParser, Message};
 
 mod support;
 use support::python;
@@ -97,8 +98,8 @@ fn on_qemu(tag: &str, extra: &[&str]) -> (PathBuf, serde_json::Value) {
     fly(tag, &args)
 }
 
-/// The firmware's HIL_ACTUATOR_CONTROLS in a flight log (8-byte timestamps before frames).
-fn actuator_commands(tlog: &Path) -> Vec<HilActuatorControls> {
+/// The firmware's frames (system 1) in a flight log (8-byte timestamps before frames).
+fn firmware_frames(tlog: &Path) -> Vec<Frame> {
     let bytes = std::fs::read(tlog).unwrap();
     let mut frames = Vec::new();
     let mut at = 0;
@@ -115,11 +116,20 @@ fn actuator_commands(tlog: &Path) -> Vec<HilActuatorControls> {
     let mut parser = FrameParser::new();
     let mut out = Vec::new();
     parser.push(&frames, |f| {
-        if f.message_id == HilActuatorControls::ID && f.header.system_id == 1 {
-            out.push(f.decode::<HilActuatorControls>().unwrap());
+        if f.header.system_id == 1 {
+            out.push(*f);
         }
     });
     out
+}
+
+/// The firmware's HIL_ACTUATOR_CONTROLS in a flight log.
+fn actuator_commands(tlog: &Path) -> Vec<HilActuatorControls> {
+    firmware_frames(tlog)
+        .iter()
+        .filter(|f| f.message_id == HilActuatorControls::ID)
+        .map(|f| f.decode().unwrap())
+        .collect()
 }
 
 fn bits(a: &HilActuatorControls) -> (u64, u64, [u32; 16], u8) {
@@ -291,4 +301,63 @@ fn in_real_time_the_image_ticks_on_systick_with_no_simulator_traffic() {
         (900..=1_100).contains(&median),
         "median spacing {median} µs"
     );
+}
+
+/// Fence circles reach the MCU over the mission protocol on its UART, as from a ground station:
+/// the fenced square (four cylinders) flies on the MCU as on the host, to the bit.
+#[test]
+fn the_fence_protocol_works_over_the_uart_and_the_fenced_flight_matches_the_host() {
+    let scn = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/soak-fenced-square.toml");
+    let fly_it = |tag: &str, extra: &[&str]| {
+        let out = out_dir(tag);
+        let mut args = vec![
+            "run".to_string(),
+            scn.display().to_string(),
+            "--duration".into(),
+            "0.4".into(),
+            "--out".into(),
+            out.display().to_string(),
+            "--quiet".into(),
+        ];
+        args.extend(extra.iter().map(|s| (*s).to_string()));
+        let o = Command::new(SIM)
+            .args(&args)
+            .stdin(Stdio::null())
+            .output()
+            .expect("cbfly-sim runs");
+        assert!(
+            o.status.success(),
+            "{tag}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        out
+    };
+    let image = image().display().to_string();
+    let mcu = fly_it(
+        "fence-qemu",
+        &["--firmware", "qemu", "--firmware-image", image.as_str()],
+    );
+    let host = fly_it("fence-host", &["--transport", "iceoryx2"]);
+    let (a, b) = (
+        actuator_commands(&mcu.join("flight.tlog")),
+        actuator_commands(&host.join("flight.tlog")),
+    );
+    assert!(a.len() >= 400, "{} commands", a.len());
+    assert_eq!(a.len(), b.len());
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(bits(x), bits(y), "at {} us", x.time_usec);
+    }
+    // The fence was uploaded: the MCU answered the mission protocol with MISSION_ACK accepted.
+    let acks = mission_acks(&mcu.join("flight.tlog"));
+    assert!(acks.contains(&0), "MISSION_ACK results {acks:?}");
+}
+
+/// The results of the firmware's MISSION_ACKs in a flight log.
+fn mission_acks(tlog: &Path) -> Vec<u8> {
+    use cbfly_link::messages::MissionAck;
+    firmware_frames(tlog)
+        .iter()
+        .filter(|f| f.message_id == MissionAck::ID)
+        .map(|f| f.decode::<MissionAck>().unwrap().type_)
+        .collect()
 }
