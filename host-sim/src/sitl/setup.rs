@@ -79,8 +79,14 @@ pub fn wait_for(
     Ok(())
 }
 
+/// How long a request waits for a late answer after its last retry: a firmware on a
+/// microcontroller (QEMU's Cortex-M4F) can take seconds to re-certify its configuration after a
+/// PARAM_SET, while a retry only queues behind it.
+pub const LATE_ANSWER_WAIT: Duration = Duration::from_secs(20);
+
 /// Sends `msg` and waits 0.5 s for the answer `answer` picks out, up to four times (as MAVSDK
-/// retries); `None` when none came. A dead firmware is an error.
+/// retries), then up to [`LATE_ANSWER_WAIT`] more for a late one; `None` when none came. A dead
+/// firmware is an error.
 fn request<M: Message, T>(
     link: &mut Link,
     running: &mut Running,
@@ -103,6 +109,19 @@ fn request<M: Message, T>(
             // Only a timeout is retried; a dead firmware ends the run.
             Err(e) if running.dead().is_some() => return Err(e),
             Err(_) => {}
+        }
+    }
+    if got.is_none() {
+        let r = wait_for(link, running, what, LATE_ANSWER_WAIT, &mut |f| {
+            if got.is_none() {
+                got = answer(f);
+            }
+            got.is_some()
+        });
+        match r {
+            Err(SitlError::Stopped) => return Err(SitlError::Stopped),
+            Err(e) if running.dead().is_some() => return Err(e),
+            _ => {}
         }
     }
     Ok(got)
