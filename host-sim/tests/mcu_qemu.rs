@@ -58,18 +58,30 @@ fn out_dir(tag: &str) -> PathBuf {
     d
 }
 
-fn example4() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/example4-quadrotor-dfl.toml")
+fn scenario(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("scenarios")
+        .join(name)
 }
 
 /// `cbfly-sim run` Example 4 for [`SECONDS`] with `extra`; its directory and summary.
 fn fly(tag: &str, extra: &[&str]) -> (PathBuf, serde_json::Value) {
+    fly_scenario(tag, "example4-quadrotor-dfl.toml", SECONDS, extra)
+}
+
+/// `cbfly-sim run SCENARIO` for `seconds` with `extra`; its directory and summary.
+fn fly_scenario(
+    tag: &str,
+    name: &str,
+    seconds: &str,
+    extra: &[&str],
+) -> (PathBuf, serde_json::Value) {
     let out = out_dir(tag);
     let mut args = vec![
         "run".to_string(),
-        example4().display().to_string(),
+        scenario(name).display().to_string(),
         "--duration".into(),
-        SECONDS.into(),
+        seconds.into(),
         "--out".into(),
         out.display().to_string(),
         "--quiet".into(),
@@ -307,37 +319,15 @@ fn in_real_time_the_image_ticks_on_systick_with_no_simulator_traffic() {
 /// the fenced square (four cylinders) flies on the MCU as on the host, to the bit.
 #[test]
 fn the_fence_protocol_works_over_the_uart_and_the_fenced_flight_matches_the_host() {
-    let scn = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/soak-fenced-square.toml");
-    let fly_it = |tag: &str, extra: &[&str]| {
-        let out = out_dir(tag);
-        let mut args = vec![
-            "run".to_string(),
-            scn.display().to_string(),
-            "--duration".into(),
-            "0.4".into(),
-            "--out".into(),
-            out.display().to_string(),
-            "--quiet".into(),
-        ];
-        args.extend(extra.iter().map(|s| (*s).to_string()));
-        let o = Command::new(SIM)
-            .args(&args)
-            .stdin(Stdio::null())
-            .output()
-            .expect("cbfly-sim runs");
-        assert!(
-            o.status.success(),
-            "{tag}: {}",
-            String::from_utf8_lossy(&o.stderr)
-        );
-        out
-    };
+    let square = "soak-fenced-square.toml";
     let image = image().display().to_string();
-    let mcu = fly_it(
+    let (mcu, _) = fly_scenario(
         "fence-qemu",
+        square,
+        "0.4",
         &["--firmware", "qemu", "--firmware-image", image.as_str()],
     );
-    let host = fly_it("fence-host", &["--transport", "iceoryx2"]);
+    let (host, _) = fly_scenario("fence-host", square, "0.4", &["--transport", "iceoryx2"]);
     let (a, b) = (
         actuator_commands(&mcu.join("flight.tlog")),
         actuator_commands(&host.join("flight.tlog")),
