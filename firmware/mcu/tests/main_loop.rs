@@ -2,14 +2,19 @@
 //! HIL_SENSOR with the same actuator command, to the bit, as the host's datagram cycle of the
 //! same autopilot, however the UART splits the bytes; malformed bytes are dropped and counted
 //! and change nothing; the parameter protocol answers on the link; real time ticks on the tick
-//! source and counts missed periods; the panic's last frame stops the motors.
+//! source and counts missed periods; the panic's last frame stops the motors; the client links
+//! are answered each on its own UART, with a HEARTBEAT a second, and with a key take only
+//! signed frames and sign what they send.
 
 use std::cell::Cell;
 use std::collections::VecDeque;
 
 use cbfly_bench_mcu::firmware::Firmware;
 use cbfly_bench_mcu::scenario::{Scenario, SETUP_STEPS};
-use cbfly_link::messages::{HilActuatorControls, ParamRequestList, ParamSet, ParamValue};
+use cbfly_link::messages::{
+    Heartbeat, HilActuatorControls, ParamRequestList, ParamRequestRead, ParamSet, ParamValue,
+};
+use cbfly_link::signing::{sign_in_place, Accepted, SecretKey, Verifier};
 use cbfly_link::{encode, Frame, FrameParser, Header, Message, MAX_FRAME_LEN};
 use cbfly_mcu::board::{Clock, TickSource, Uart};
 use cbfly_mcu::firmware::{stop_motors_frame, Mcu, Timing};
@@ -307,4 +312,155 @@ fn the_last_frame_of_a_failing_firmware_stops_every_motor() {
     assert_eq!(a[0].time_usec, 42);
     assert_eq!(a[0].flags, 1);
     assert!(a[0].controls.iter().all(|&c| c == 0.0));
+}
+
+/// Polls with the client links served, at `now_us`, `passes` times.
+fn poll_clients(
+    mcu: &mut Mcu,
+    uarts: &mut [MockUart; 3],
+    clock: &MockClock,
+    now_us: u64,
+    passes: usize,
+) {
+    clock.0.set(now_us);
+    let mut ticks = MockTicks::default();
+    let [sim, api, gcs] = uarts;
+    for _ in 0..passes {
+        mcu.poll_with_clients(sim, api, gcs, clock, &mut ticks);
+    }
+}
+
+fn count<M: Message>(bytes: &[u8]) -> usize {
+    frames(bytes)
+        .iter()
+        .filter(|f| f.message_id == M::ID)
+        .count()
+}
+
+fn read_request(name: &str) -> ParamRequestRead {
+    ParamRequestRead {
+        param_index: -1,
+        target_system: 1,
+        target_component: 1,
+        param_id: param_id(name),
+    }
+}
+
+#[test]
+fn each_client_link_is_answered_on_its_own_uart_with_a_heartbeat_a_second() {
+    let mut mcu = Mcu::new(Timing::Lockstep);
+    let mut uarts = [MockUart::new(64), MockUart::new(64), MockUart::new(64)];
+    let clock = MockClock(Cell::new(0));
+    uarts[1].rx.extend(to_bytes(&read_request("CBF_DELTA")));
+    for i in 0..36 {
+        poll_clients(&mut mcu, &mut uarts, &clock, 1_000 + i * 100_000, 2);
+    }
+    // The read came in on the offboard API link (UART1) and is answered there only.
+    let answered = |u: &MockUart| {
+        param_values(&u.tx)
+            .iter()
+            .filter(|v| v.param_id == param_id("CBF_DELTA"))
+            .count()
+    };
+    assert_eq!([&uarts[0], &uarts[1], &uarts[2]].map(answered), [0, 1, 0]);
+    // 3.5 s of the board's clock: a HEARTBEAT at 0, 1, 2 and 3 s on each client link.
+    assert_eq!(count::<Heartbeat>(&uarts[1].tx), 4);
+    assert_eq!(count::<Heartbeat>(&uarts[2].tx), 4);
+    let api = mcu
+        .client_stats(cbfly_runtime::streams::LinkKind::Api)
+        .unwrap();
+    assert_eq!(api.tx_bytes, uarts[1].tx.len() as u64);
+    assert_eq!(api.link.errors(), 0);
+}
+
+/// `m` from system 255, signed with `key` on link 3 at `timestamp`.
+fn signed<M: Message>(m: &M, key: &SecretKey, timestamp: u64) -> Vec<u8> {
+    let mut frame = [0u8; MAX_FRAME_LEN];
+    let plain = to_bytes(m);
+    frame[..plain.len()].copy_from_slice(&plain);
+    let n = sign_in_place(&mut frame, plain.len(), key, 3, timestamp).expect("signs");
+    frame[..n].to_vec()
+}
+
+#[test]
+fn with_a_key_the_client_links_take_only_signed_frames_and_sign_what_they_send() {
+    let key = SecretKey::new([7; 32]);
+    let mut mcu = Mcu::new(Timing::Lockstep);
+    mcu.set_signing_key(Some(key));
+    let mut uarts = [MockUart::new(64), MockUart::new(64), MockUart::new(64)];
+    let clock = MockClock(Cell::new(0));
+    let set = |value: f32| ParamSet {
+        param_value: value,
+        target_system: 1,
+        target_component: 1,
+        param_id: param_id("COM_STATE_LOSS"),
+        param_type: 9,
+    };
+    let before = mcu.autopilot().params().get(params::Id::COM_STATE_LOSS);
+    // Unsigned, and signed with another key: neither applied nor echoed.
+    uarts[1].rx.extend(to_bytes(&set(0.6)));
+    uarts[1]
+        .rx
+        .extend(signed(&set(0.65), &SecretKey::new([8; 32]), 1_000));
+    poll_clients(&mut mcu, &mut uarts, &clock, 1_000, 4);
+    assert_eq!(
+        mcu.autopilot().params().get(params::Id::COM_STATE_LOSS),
+        before
+    );
+    assert!(param_values(&uarts[1].tx).is_empty());
+    // Signed with the key: applied and echoed; the same frame again (a replay) is refused.
+    let good = signed(&set(0.7), &key, 5_000_000);
+    uarts[1].rx.extend(&good);
+    poll_clients(&mut mcu, &mut uarts, &clock, 2_000, 4);
+    uarts[1].rx.extend(&good);
+    uarts[2].rx.extend(&good);
+    poll_clients(&mut mcu, &mut uarts, &clock, 3_000, 4);
+    assert_eq!(
+        mcu.autopilot().params().get(params::Id::COM_STATE_LOSS),
+        0.7
+    );
+    let echoes = param_values(&uarts[1].tx)
+        .iter()
+        .filter(|v| v.param_id == param_id("COM_STATE_LOSS"))
+        .count();
+    assert_eq!(echoes, 1);
+    let v = mcu.signing().stats();
+    assert_eq!((v.accepted_signed, v.replayed, v.bad_signature), (1, 2, 1));
+    assert_eq!(v.unsigned_refused, 1);
+    // Everything the client links sent is signed with the key, by link (1: API, 2: ground
+    // station), each link's timestamps rising; without a calendar the board starts from its
+    // uptime (10 µs units), and the echo is signed no earlier than the frame it answers.
+    for (uart, link_id) in [(&uarts[1], 1u8), (&uarts[2], 2u8)] {
+        let sent = frames(&uart.tx);
+        assert!(!sent.is_empty());
+        let mut verifier = Verifier::new();
+        for f in &sent {
+            let t = f.trailer().expect("signed");
+            assert_eq!(t.link_id, link_id);
+            assert_eq!(verifier.check(&key, f), Ok(Accepted::Signed));
+            if f.message_id == ParamValue::ID {
+                assert!(t.timestamp >= 5_000_000, "{}", t.timestamp);
+            }
+        }
+    }
+    // The simulator link stays unsigned.
+    assert!(frames(&uarts[0].tx).iter().all(|f| f.trailer().is_none()));
+}
+
+#[test]
+fn with_a_calendar_the_signing_timestamps_start_from_it() {
+    let key = SecretKey::new([7; 32]);
+    let mut mcu = Mcu::new(Timing::Lockstep);
+    mcu.set_signing_key(Some(key));
+    // 2026-01-01 00:00:00 UTC at boot.
+    let boot_s = 1_767_225_600u64;
+    mcu.set_unix_time_at_boot(Some(boot_s));
+    let mut uarts = [MockUart::new(64), MockUart::new(64), MockUart::new(64)];
+    let clock = MockClock(Cell::new(0));
+    poll_clients(&mut mcu, &mut uarts, &clock, 2_500_000, 1);
+    // The first HEARTBEAT, 2.5 s after boot: the calendar in 10 µs units since 2015.
+    let f = frames(&uarts[1].tx)[0];
+    assert_eq!(f.message_id, Heartbeat::ID);
+    let want = (boot_s - 1_420_070_400) * 100_000 + 250_000;
+    assert_eq!(f.trailer().expect("signed").timestamp, want);
 }
