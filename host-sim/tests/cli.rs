@@ -153,3 +153,48 @@ fn bad_usage_and_bad_scenarios_exit_2_and_write_nothing() {
     assert!(!out.exists());
     std::fs::remove_dir_all(dir).unwrap();
 }
+
+#[test]
+fn sitl_options_that_do_not_apply_to_the_firmware_on_qemu_are_refused_by_name() {
+    // QEMU's UART0 is the simulator link: --transport and --firmware-link do not apply.
+    for (flag, value) in [
+        ("--transport", "udp"),
+        ("--firmware-link", "udp:127.0.0.1:9"),
+    ] {
+        let o = bin()
+            .args([
+                "sitl",
+                "--firmware",
+                "qemu",
+                "--instance",
+                "251",
+                flag,
+                value,
+            ])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{flag}: {err}");
+        assert!(
+            err.contains("--firmware qemu") && err.contains(flag),
+            "{err}"
+        );
+    }
+    // An image for a firmware that is not the QEMU one.
+    let o = bin()
+        .args([
+            "sitl",
+            "--instance",
+            "251",
+            "--firmware-image",
+            "/x/cbfly-mcu",
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("--firmware-image is for --firmware qemu"),
+        "{err}"
+    );
+}

@@ -9,6 +9,7 @@
 //! Needs `qemu-system-arm` (Debian's package; scripts/test installs it) and the thumbv7em
 //! target (the test builds the image with cargo).
 
+use cbfly_sim::sitl::qemu::QemuOptions;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::sync::OnceLock;
@@ -229,7 +230,9 @@ print(json.dumps({
 
 #[test]
 fn pymavlink_speaks_the_parameter_protocol_over_the_uart() {
-    let (child, pty) = cbfly_sim::sitl::qemu::start(image(), false, false).expect("QEMU starts");
+    let (child, ptys) =
+        cbfly_sim::sitl::qemu::start(image(), &QemuOptions::default(), false).expect("QEMU starts");
+    let pty = ptys.sim;
     // Killed and reaped at the end, whatever happens.
     let _running = cbfly_sim::sitl::process::Running::Process(child);
     let o = Command::new(python())
@@ -268,7 +271,13 @@ fn pymavlink_speaks_the_parameter_protocol_over_the_uart() {
 #[test]
 fn in_real_time_the_image_ticks_on_systick_with_no_simulator_traffic() {
     use cbfly_link::transport::{open, Role, TransportSpec};
-    let (child, pty) = cbfly_sim::sitl::qemu::start(image(), true, false).expect("QEMU starts");
+    let realtime = QemuOptions {
+        realtime: true,
+        ..QemuOptions::default()
+    };
+    let (child, ptys) =
+        cbfly_sim::sitl::qemu::start(image(), &realtime, false).expect("QEMU starts");
+    let pty = ptys.sim;
     let _running = cbfly_sim::sitl::process::Running::Process(child);
     let mut link = open(
         &TransportSpec::Serial {

@@ -170,7 +170,11 @@ pub fn main(args: RunArgs) -> ExitCode {
         eprintln!();
     }
     let mut summary = summary::summarize(&scenario, &records, wall_s);
-    summary.transport = args.transport.clone();
+    summary.transport = if args.firmware == FirmwareMode::Qemu {
+        crate::sitl::qemu::SIM_LINK.to_string()
+    } else {
+        args.transport.clone()
+    };
     if let Some(fw) = &firmware {
         summary.deadline_misses = fw.deadline_misses;
         summary.link_errors = fw.link_errors;

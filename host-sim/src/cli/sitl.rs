@@ -85,13 +85,16 @@ fn signal_name(sig: usize) -> &'static str {
 /// Runs `cbfly-sim sitl` with `args`.
 pub fn main(args: SitlArgs) -> ExitCode {
     let external = args.firmware == FirmwareMode::External;
-    if args.firmware == FirmwareMode::Qemu {
+    let qemu = args.firmware == FirmwareMode::Qemu;
+    if qemu && (args.transport.is_some() || args.firmware_link.is_some()) {
         return usage_error(
             "sitl",
-            "--firmware qemu: the Cortex-M4F image has the simulator link only (its UART0), no \
-             offboard or ground-station link yet; fly it with cbfly-sim run SCENARIO --firmware \
-             qemu",
+            "--firmware qemu: the simulator link is QEMU's UART0 (a pseudo-terminal); \
+             --transport and --firmware-link do not apply",
         );
+    }
+    if !qemu && args.firmware_image.is_some() {
+        return usage_error("sitl", "--firmware-image is for --firmware qemu");
     }
     if let Some(file) = &args.signing_key {
         if external {
@@ -113,6 +116,24 @@ pub fn main(args: SitlArgs) -> ExitCode {
     ) {
         Ok(l) => l,
         Err(e) => return usage_error("sitl", &e),
+    };
+    let firmware = if qemu {
+        match super::qemu_firmware(args.firmware_image.as_deref()) {
+            Ok(f) => f,
+            Err(e) => return usage_error("sitl", &e),
+        }
+    } else if external {
+        Firmware::External
+    } else {
+        Firmware::Spawn {
+            link: args.firmware_link.clone(),
+        }
+    };
+    // What the summary and the banner call the simulator link.
+    let link_name = if qemu {
+        crate::sitl::qemu::SIM_LINK.to_string()
+    } else {
+        link.to_string()
     };
     let path = args.scenario.clone().unwrap_or_else(default_scenario);
     let mut scenario = match Scenario::load(&path) {
@@ -136,13 +157,7 @@ pub fn main(args: SitlArgs) -> ExitCode {
     }
     let opts = LiveOptions {
         link: link.clone(),
-        firmware: if external {
-            Firmware::External
-        } else {
-            Firmware::Spawn {
-                link: args.firmware_link.clone(),
-            }
-        },
+        firmware,
         instance: args.instance,
         speed: args.speed,
         verbose: args.verbose,
@@ -179,12 +194,14 @@ pub fn main(args: SitlArgs) -> ExitCode {
                 "external (start it: cbfly-fw --sim {link} --instance {})",
                 args.instance
             )
+        } else if qemu {
+            format!("{} started by cbfly-sim", crate::sitl::qemu::RUNS_ON)
         } else {
             "started by cbfly-sim".to_string()
         };
         eprintln!(
-            "cbfly-sim sitl: {} landed at home ({:.6}°, {:.6}°, {:.0} m), simulator link {link}, \
-             firmware {firmware}, speed {}x",
+            "cbfly-sim sitl: {} landed at home ({:.6}°, {:.6}°, {:.0} m), simulator link \
+             {link_name}, firmware {firmware}, speed {}x",
             scenario.name(),
             h.lat_deg,
             h.lon_deg,
@@ -242,7 +259,7 @@ pub fn main(args: SitlArgs) -> ExitCode {
             return ExitCode::from(1);
         }
     };
-    run.summary.transport = link.to_string();
+    run.summary.transport = link_name;
     run.summary.link_errors = u64::from(run.report.link_errors);
     run.summary.firmware = Some(firmware_summary(
         &run.report,

@@ -158,6 +158,7 @@ pub fn connection(params: &[(&str, f32)]) -> Result<Connection, String> {
         datagram: true,
         running: Running::External,
         firmware_link: "inline".into(),
+        client_bridges: Vec::new(),
     })
 }
 

@@ -23,7 +23,8 @@
 //!   from the period it stopped at. The plant waits meanwhile, as a lockstep simulator does
 //!   for its firmware; the new firmware finds the vehicle where the old one left it, landed
 //!   or not. Each replacement is counted (`sitl.firmware_restarts`) and said on stderr.
-//!   With `exit_on_firmware_loss` the run ends with an error instead.
+//!   With `exit_on_firmware_loss`, and always for the firmware on QEMU (whose terminals die
+//!   with it), the run ends with an error instead.
 //! - **State faults**: `state_fault` passes the state messages through
 //!   [`super::faults`].
 //! - **Stop**: when the stop flag is set (SIGINT or SIGTERM in the CLI), or after
@@ -211,6 +212,8 @@ pub fn run(
     }
     let conn = connect(Some(&opts.link), &opts.firmware, &spawn)?;
     let firmware_link = conn.firmware_link;
+    // The firmware on QEMU's client links (PX4's UDP ports), open until the run ends.
+    let client_bridges = conn.client_bridges;
     let mut running = conn.running;
     let mut link = Link::new(conn.transport, conn.datagram, tlog, stop);
     let home = LocalFrame::px4_sitl();
@@ -264,6 +267,11 @@ pub fn run(
                     Err(SitlError::Failed(e)) if opts.exit_on_firmware_loss => {
                         break End::Failed(e)
                     }
+                    // A new QEMU would have new terminals, and the link and bridges are
+                    // opened on the old ones: the run ends instead.
+                    Err(SitlError::Failed(e)) if matches!(opts.firmware, Firmware::Qemu { .. }) => {
+                        break End::Failed(format!("{e} (the firmware on QEMU is not restarted)"))
+                    }
                     Err(SitlError::Failed(e)) => {
                         eprintln!("cbfly-sim sitl: {e}: waiting for a firmware");
                         let again = replace_firmware(&mut running, &firmware_link, &spawn)
@@ -307,6 +315,7 @@ pub fn run(
     // before the outputs are written.
     running.stop(FIRMWARE_STOP_GRACE);
     drop(running);
+    drop(client_bridges);
     drop(link);
     flushed?;
     let firmware_counters = opts.counters_out.as_ref().and_then(|p| {

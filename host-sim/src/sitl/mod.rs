@@ -9,9 +9,12 @@
 //! - [`process`]: where the firmware runs, starting and stopping it; [`link`]: the MAVLink
 //!   link and flight.tlog; [`memory`]: the in-process link; [`inline`]: the firmware run by
 //!   the simulator's own thread; [`history`]: the bounded
-//!   trajectory of a live flight.
+//!   trajectory of a live flight;
+//! - [`qemu`]: the firmware on QEMU's Cortex-M4F board; [`client_bridge`]: PX4's UDP client
+//!   ports bridged to its client UARTs.
 
 pub mod bridge;
+pub mod client_bridge;
 pub mod faults;
 pub mod history;
 pub mod inline;

@@ -260,6 +260,9 @@ pub struct Connection {
     pub running: Running,
     /// The link as the firmware was (or should be) given it with `--sim`.
     pub firmware_link: String,
+    /// The firmware on QEMU's client links: PX4's UDP ports bridged to its UARTs (stopped when
+    /// dropped); empty for every other firmware, which opens its client ports itself.
+    pub client_bridges: Vec<super::client_bridge::ClientBridge>,
 }
 
 /// Opens the simulator's side of `link` and starts the firmware `firmware` says (for
@@ -303,14 +306,22 @@ pub fn connect(
         datagram,
         running,
         firmware_link,
+        client_bridges: Vec::new(),
     })
 }
 
-/// QEMU with the image, and the simulator's end of its UART.
+/// QEMU with the image, and the simulator's end of its UART; with client links, PX4's UDP
+/// ports of the instance bridged to its UART1 (offboard API) and UART2 (ground station).
 fn qemu(image: &std::path::Path, spawn: &SpawnArgs) -> Result<Connection, String> {
-    let (child, pty) = super::qemu::start(image, spawn.realtime, spawn.verbose)?;
+    let options = super::qemu::QemuOptions {
+        realtime: spawn.realtime,
+        client_links: spawn.clients != ClientLinks::None,
+        signing_key: spawn.signing_key.clone(),
+    };
+    let (child, terminals) = super::qemu::start(image, &options, spawn.verbose)?;
     // Killed and reaped when dropped, on an error too.
     let running = Running::Process(child);
+    let pty = terminals.sim;
     let spec = TransportSpec::Serial {
         path: pty.clone(),
         baud: 115_200,
@@ -319,11 +330,30 @@ fn qemu(image: &std::path::Path, spawn: &SpawnArgs) -> Result<Connection, String
         Ok(t) => t,
         Err(e) => return Err(format!("cannot open QEMU's UART at {pty}: {e}")),
     };
+    let mut client_bridges = Vec::new();
+    if let ClientLinks::Instance(n) = spawn.clients {
+        let ports = super::live::ClientPorts::of(n);
+        let local = |port: u16| std::net::SocketAddr::from(([0, 0, 0, 0], port));
+        let remote = |port: u16| std::net::SocketAddr::from(([127, 0, 0, 1], port));
+        let links = [
+            (terminals.api, ports.api_local, ports.api_remote),
+            (terminals.gcs, ports.gcs_local, ports.gcs_remote),
+        ];
+        for (pty, local_port, remote_port) in links {
+            let pty = pty.ok_or("QEMU announced no terminal for a client UART")?;
+            client_bridges.push(super::client_bridge::ClientBridge::start(
+                &pty,
+                local(local_port),
+                remote(remote_port),
+            )?);
+        }
+    }
     Ok(Connection {
         transport,
         datagram: false,
         running,
         firmware_link: format!("qemu mps2-an386 UART0 on {pty}"),
+        client_bridges,
     })
 }
 
@@ -356,6 +386,7 @@ fn in_process(realtime: bool) -> Result<Connection, String> {
             handle: Some(handle),
         },
         firmware_link: "inproc".into(),
+        client_bridges: Vec::new(),
     })
 }
 
