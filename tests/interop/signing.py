@@ -17,6 +17,11 @@
    the new one is answered; a SETUP_SIGNING of the all-zero key turns signing off, and then an
    unsigned client is answered.
 
+With `--shared-link` (the firmware on QEMU, whose client links are UARTs behind a bridge
+that sends the firmware's frames to every client of the link, as a telemetry radio does),
+"gets nothing" in 2, 3 and 5 means no answer to what the refused client sent: no PARAM_VALUE
+and no COMMAND_ACK among the frames it receives.
+
 Prints one JSON line (exit 0 only when every check held).
 """
 import os
@@ -94,6 +99,20 @@ def parse(parser, datagrams):
     return msgs
 
 
+# What answers a refused client's requests (a shared link carries everything else to it too).
+ANSWERS = ("PARAM_VALUE", "COMMAND_ACK")
+
+
+def answers(mavlink, key, datagrams, shared):
+    """What of `datagrams` counts as an answer: on a shared link the PARAM_VALUE and
+    COMMAND_ACK frames (parsed, signed with `key` or not), else every datagram."""
+    if not shared:
+        return datagrams
+    plain = mavlink.MAVLink(None)
+    plain.robust_parsing = True
+    return [m for m in parse(plain, datagrams) if m.get_type() in ANSWERS]
+
+
 def hostile_burst(mavlink, client, value):
     """A PARAM_SET, an arm command and a HEARTBEAT from `client`."""
     client.send(mavlink.MAVLink_param_set_message(
@@ -106,6 +125,8 @@ def hostile_burst(mavlink, client, value):
 def main():
     def extra(p):
         p.add_argument("--key-file", required=True, help="the sitl's key (64 hex characters)")
+        p.add_argument("--shared-link", action="store_true",
+                       help="the client links reach every client with every frame (QEMU)")
     args = c.parse_args(__doc__, extra)
     deadline = time.monotonic() + args.timeout
     key = bytes.fromhex(open(args.key_file).read().strip())
@@ -188,8 +209,9 @@ def main():
         wrong = Raw(mavlink, api, wrong_key, link_id=4)
         hostile_burst(mavlink, unsigned, v0 + 1.0)
         hostile_burst(mavlink, wrong, v0 + 2.0)
-        got_unsigned = unsigned.datagrams(1.0)
-        got_wrong = wrong.datagrams(0.2)
+        shared = args.shared_link
+        got_unsigned = answers(mavlink, key, unsigned.datagrams(1.0), shared)
+        got_wrong = answers(mavlink, key, wrong.datagrams(0.2), shared)
         after = read_param()
         hb = wait("a HEARTBEAT", "HEARTBEAT")
         result["unsigned_client"] = {"datagrams": len(got_unsigned)}
@@ -209,7 +231,7 @@ def main():
         replayer = Raw(mavlink, api)
         replayer.send_bytes(captured)
         replayer.send_bytes(captured, ("127.0.0.1", gcs))
-        got_replay = replayer.datagrams(1.0)
+        got_replay = answers(mavlink, key, replayer.datagrams(1.0), shared)
         after = read_param()
         result["replay"] = {"datagrams": len(got_replay), PARAM: after, "set": [va, vb]}
         if got_replay or abs(after - vb) > 1e-6:
@@ -256,7 +278,7 @@ def main():
         old = Raw(mavlink, api, key, link_id=6)
         old.send(mavlink.MAVLink_param_set_message(
             c.VEHICLE_SYSTEM, c.VEHICLE_COMPONENT, PARAM.encode(), v0 + 3.0, 9))
-        got_old = old.datagrams(1.0)
+        got_old = answers(mavlink, key, old.datagrams(1.0), shared)
         after = read_param()
         if got_old or abs(after - vb) > 1e-6:
             raise AssertionError(f"the replaced key was answered ({len(got_old)} datagrams) "
