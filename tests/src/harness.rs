@@ -1,7 +1,6 @@
 //! What the end-to-end tests that start real processes share: the workspace's root, a
-//! workspace binary built for the test (the release `cbfly-sim` that a sitl test runs, paced by
-//! the wall clock, which a debug firmware cannot keep up with), the Python that runs the
-//! client scripts, and the tail of a log for a failure message.
+//! workspace binary built for the test, the `cbfly-sim` the sitl tests run, the Python that
+//! runs the client scripts, and the tail of a log for a failure message.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -49,9 +48,17 @@ pub fn cargo_bin(package: &str, bin: &str, release: bool) -> PathBuf {
     path
 }
 
-/// The release `cbfly-sim` ([`cargo_bin`]).
-pub fn release_cbfly_sim() -> PathBuf {
-    cargo_bin("cbfly-sim", "cbfly-sim", true)
+/// The `cbfly-sim` the sitl tests run (a `PathBuf`): this package's `cbfly-sim-under-test`,
+/// the same entry point as host-sim's binary, which `cargo test` built with the very test that
+/// expands this macro (`CARGO_BIN_EXE_*` exists for integration tests only), in its profile
+/// (dependencies at opt-level 2, the workspace at 1: a lockstep sitl keeps twice real time with
+/// both cores loaded) and with its features. Nothing is built at run time, so nothing is built
+/// twice, and no other build can replace it mid-run.
+#[macro_export]
+macro_rules! cbfly_sim {
+    () => {
+        std::path::PathBuf::from(env!("CARGO_BIN_EXE_cbfly-sim-under-test"))
+    };
 }
 
 /// The Python named by the environment variable `var`, else the one in the workspace's

@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::Instant;
 
-use cbfly_tests::harness::{release_cbfly_sim, tail, workspace_root};
+use cbfly_tests::harness::{tail, workspace_root};
 
 /// Shards the campaign is split into: the array's task count.
 const SHARDS: usize = 4;
@@ -90,7 +90,7 @@ fn job_id(stdout: &str, key: &str) -> String {
 
 #[test]
 fn smoke_campaign_on_slurm_equals_the_unsharded_run() {
-    let sim = release_cbfly_sim();
+    let sim = cbfly_tests::cbfly_sim!();
     let root = workspace_root();
     let campaign = root.join("host-sim/campaigns/smoke.toml");
     // Under /tmp: munged, running as user munge, must be able to enter the cluster's directory.

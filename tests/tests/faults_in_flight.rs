@@ -23,7 +23,7 @@ use std::sync::mpsc;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use cbfly_tests::harness::{python, release_cbfly_sim, tail, workspace_root};
+use cbfly_tests::harness::{python, tail, workspace_root};
 use serde_json::Value;
 
 const READY_TIMEOUT: Duration = Duration::from_secs(90);
@@ -277,7 +277,7 @@ fn check_true_clearance(name: &str, summary: &Value) {
 /// Flies `fault` against a sitl started with `extra`; the client's JSON and summary.json.
 fn fly(instance: u16, fault: &str, tag: &str, extra: &[&str]) -> (Value, Value) {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let exe = release_cbfly_sim();
+    let exe = cbfly_tests::cbfly_sim!();
     let sitl = Sitl::start(&exe, instance, tag, extra);
     let c = Client::start(client(instance, fault, sitl.child.id()), tag);
     let json = c.result(&sitl.stderr());
@@ -367,7 +367,7 @@ fn a_fence_around_the_vehicle_is_refused_and_it_stays_put() {
 #[test]
 fn a_restarted_simulator_finds_the_firmware_disarmed_and_landed() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let exe = release_cbfly_sim();
+    let exe = cbfly_tests::cbfly_sim!();
     let instance = 227u16;
     let port = 4560 + instance;
     // The firmware started here, on PX4's client ports of the instance: it outlives both

@@ -11,7 +11,7 @@
 //! those before.
 //!
 //! Instances 210 (iceoryx2 simulator link) and 211 (`--transport udp`, whose simulator port is
-//! flooded too). The sitl is built in release and runs at `--speed 2`; one at a time.
+//! flooded too). The sitl (`cbfly_tests::cbfly_sim!`) runs at `--speed 2`; one at a time.
 
 use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
@@ -20,7 +20,7 @@ use std::sync::mpsc;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use cbfly_tests::harness::{python, release_cbfly_sim, workspace_root};
+use cbfly_tests::harness::{python, workspace_root};
 use serde_json::Value;
 
 const READY_TIMEOUT: Duration = Duration::from_secs(90);
@@ -49,7 +49,7 @@ impl Sitl {
     fn start(instance: u16, extra: &[&str], out: &Path) -> Sitl {
         let log = out.join("sitl.log");
         let err = std::fs::File::create(&log).expect("sitl log");
-        let mut child = Command::new(release_cbfly_sim())
+        let mut child = Command::new(cbfly_tests::cbfly_sim!())
             .arg("sitl")
             .args(["--instance", &instance.to_string(), "--speed", "2"])
             .args(extra)

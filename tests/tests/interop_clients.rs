@@ -16,9 +16,8 @@
 //!   (the client dies in OFFBOARD: the vehicle holds).
 //!
 //! `CBFLY_INTEROP_SCENARIO` (a scenario file) and `CBFLY_INTEROP_SPEED` (default 2) change
-//! what the sitl flies and how fast. The sitl is built in release (`cargo build --release -p
-//! cbfly-sim`, once): it is paced by the wall clock, and a debug firmware cannot keep up.
-//! `scripts/setup-python` makes both Python environments. The sitls run one at a time (two
+//! what the sitl flies and how fast. The sitl is `cbfly-sim-under-test`, built by `cargo test`
+//! with the test (`cbfly_tests::cbfly_sim!`). `scripts/setup-python` makes both Python environments. The sitls run one at a time (two
 //! cores run one lockstep sitl at speed 2, not seven); each test has its own instance
 //! (20..28: the offboard ports 14560..14568 stay clear of 14550, where every instance's
 //! ground-station link sends). Logs of every run (the sitl's and the client's stderr) are
@@ -62,7 +61,7 @@ struct Sitl {
 impl Sitl {
     fn start(instance: u16) -> Sitl {
         // Release: the sitl runs paced by the wall clock, and a debug firmware cannot keep up.
-        let exe = cargo_bin("cbfly-sim", "cbfly-sim", true);
+        let exe = cbfly_tests::cbfly_sim!();
         let log = log_dir().join(format!("sitl-{instance}.log"));
         let out = log_dir().join(format!("sitl-{instance}"));
         let err = std::fs::File::create(&log).expect("sitl log");

@@ -6,8 +6,8 @@
 //! SETUP_SIGNING is refused unsigned, rotates the key and turns signing off when signed.
 //! Also: key files that are missing, short or not hexadecimal are refused, naming the file.
 //!
-//! The sitl is the release build (`cargo build --release -p cbfly-sim`, as the interop tests
-//! use). Logs are kept under the test's temporary directory (`signing_sitl/`).
+//! The sitl is `cbfly-sim-under-test`, built by `cargo test` with the test
+//! (`cbfly_tests::cbfly_sim!`, as the interop tests use). Logs are kept under the test's temporary directory (`signing_sitl/`).
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -15,7 +15,7 @@ use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use cbfly_tests::harness::{python, release_cbfly_sim, workspace_root};
+use cbfly_tests::harness::{python, workspace_root};
 use serde_json::Value;
 
 /// How long the sitl may take to print `ready`.
@@ -62,7 +62,7 @@ fn tail(path: &Path, n: usize) -> String {
 
 #[test]
 fn pymavlink_signing_against_a_signed_sitl() {
-    let exe = release_cbfly_sim();
+    let exe = cbfly_tests::cbfly_sim!();
     let dir = tmp_dir();
     let key = dir.join("key.hex");
     std::fs::write(&key, format!("{KEY_HEX}\n")).expect("key file");
@@ -199,7 +199,7 @@ fn pymavlink_signing_against_a_signed_sitl() {
 
 #[test]
 fn bad_key_files_are_refused_naming_the_file() {
-    let exe = release_cbfly_sim();
+    let exe = cbfly_tests::cbfly_sim!();
     let dir = tmp_dir();
     let short = dir.join("short.hex");
     std::fs::write(&short, "0123abcd\n").expect("write");
