@@ -65,22 +65,32 @@ const INT_RX: u32 = 1 << 1;
 const BAUD: u32 = 115_200;
 
 /// One CMSDK APB UART: its registers, its receive interrupt line (transmit is the next one),
-/// its rings and its overrun count.
+/// its rings and its overrun count. The rings are statics of their own: all zeros, they stay
+/// in `.bss` instead of taking their size in flash for `.data`'s initial image.
 pub struct Port<const RX_N: usize, const TX_N: usize> {
     base: usize,
     rx_irq: u16,
-    rx: ByteRing<RX_N>,
-    tx: ByteRing<TX_N>,
+    rx: &'static ByteRing<RX_N>,
+    tx: &'static ByteRing<TX_N>,
     overruns: AtomicU32,
 }
 
-/// UART0, the simulator link: a tick's simulator traffic with 32 obstacle reports (about
-/// 1.6 KB) fits its receive ring.
-pub static SIM: Port<2048, 1024> = Port::new(0x4000_4000, 0);
-/// UART1, the offboard API link: clients send little (setpoints, commands, parameters).
-pub static API: Port<512, 1024> = Port::new(0x4000_5000, 2);
+/// UART0's rings: a tick's simulator traffic with 32 obstacle reports (about 1.6 KB) fits the
+/// receive ring.
+static SIM_RX: ByteRing<2048> = ByteRing::new();
+static SIM_TX: ByteRing<1024> = ByteRing::new();
+/// UART1's and UART2's: clients send little (setpoints, commands, parameters).
+static API_RX: ByteRing<512> = ByteRing::new();
+static API_TX: ByteRing<1024> = ByteRing::new();
+static GCS_RX: ByteRing<512> = ByteRing::new();
+static GCS_TX: ByteRing<1024> = ByteRing::new();
+
+/// UART0, the simulator link.
+pub static SIM: Port<2048, 1024> = Port::new(0x4000_4000, 0, &SIM_RX, &SIM_TX);
+/// UART1, the offboard API link.
+pub static API: Port<512, 1024> = Port::new(0x4000_5000, 2, &API_RX, &API_TX);
 /// UART2, the ground-station link.
-pub static GCS: Port<512, 1024> = Port::new(0x4000_6000, 4);
+pub static GCS: Port<512, 1024> = Port::new(0x4000_6000, 4, &GCS_RX, &GCS_TX);
 
 /// An interrupt line of the board.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -95,12 +105,17 @@ unsafe impl InterruptNumber for Irq {
 }
 
 impl<const RX_N: usize, const TX_N: usize> Port<RX_N, TX_N> {
-    const fn new(base: usize, rx_irq: u16) -> Self {
+    const fn new(
+        base: usize,
+        rx_irq: u16,
+        rx: &'static ByteRing<RX_N>,
+        tx: &'static ByteRing<TX_N>,
+    ) -> Self {
         Self {
             base,
             rx_irq,
-            rx: ByteRing::new(),
-            tx: ByteRing::new(),
+            rx,
+            tx,
             overruns: AtomicU32::new(0),
         }
     }
@@ -295,7 +310,7 @@ impl<const RX_N: usize, const TX_N: usize> Uart for BoardUart<RX_N, TX_N> {
     }
 
     fn write(&mut self, bytes: &[u8]) -> usize {
-        let tx = &self.port.tx;
+        let tx = self.port.tx;
         let n = tx.push_slice(&bytes[..bytes.len().min(tx.free())]);
         cortex_m::interrupt::free(|_| self.port.feed_tx());
         n
