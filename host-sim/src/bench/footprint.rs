@@ -490,7 +490,8 @@ fn markdown(
     if let Some(f) = flying {
         row(
             &format!(
-                "flying image (`{}`: the cycle, the UART driver and its rings, SysTick)",
+                "flying image (`{}`: the cycle, the client links and signing, the UART driver and the \
+                 rings of its three UARTs, SysTick)",
                 image::FLYING
             ),
             f,
