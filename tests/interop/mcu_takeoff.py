@@ -9,7 +9,7 @@ udp 14540+N; the firmware's UART1 is bridged there):
 3. MAV_CMD_COMPONENT_ARM_DISARM and MAV_CMD_NAV_TAKEOFF, each acknowledged ACCEPTED to us,
    and the HEARTBEAT's armed flag;
 4. the climb: LOCAL_POSITION_NED at least CLIMB_M above home (the sitl runs at what QEMU's
-   UART allows, about 1/40 of real time, so the script waits for a small climb, not the
+   UART allows, about 1/30 of real time, so the script waits for a small climb, not the
    take-off altitude).
 
 Prints one JSON line (exit 0 only when every step held).

@@ -12,7 +12,7 @@
 //!   and signs on its client UARTs.
 //!
 //! The sitl is `cbfly_tests::cbfly_sim!`, the image the release build for thumbv7em-none-eabihf. The
-//! sitl runs as fast as QEMU's UART model moves the simulator's bytes (about 1/40 of real
+//! sitl runs as fast as QEMU's UART model moves the simulator's bytes (about 1/30 of real
 //! time), so these tests are slow; they run one at a time. Logs are kept under the test's
 //! temporary directory (`mcu_sitl/`).
 
