@@ -80,3 +80,103 @@ pub fn tail(s: &str, n: usize) -> String {
     let lines: Vec<&str> = s.lines().collect();
     lines[lines.len().saturating_sub(n)..].join("\n")
 }
+
+/// What a client script left: its exit status (`None`: killed at its deadline), its standard
+/// output and its standard error.
+pub struct ClientRun {
+    /// The exit status; `None` when it was killed after `kill_after`.
+    pub status: Option<std::process::ExitStatus>,
+    /// Everything it printed on standard output.
+    pub stdout: String,
+    /// Everything it printed on standard error.
+    pub stderr: String,
+}
+
+impl ClientRun {
+    /// The last line of standard output that parses as JSON (the interop scripts' result
+    /// line), or null.
+    pub fn json(&self) -> serde_json::Value {
+        self.stdout
+            .lines()
+            .rev()
+            .find_map(|l| serde_json::from_str(l.trim()).ok())
+            .unwrap_or(serde_json::Value::Null)
+    }
+
+    /// Whether it exited 0 and its result line says `"ok": true`.
+    pub fn ok(&self) -> bool {
+        self.status.is_some_and(|s| s.success()) && self.json()["ok"] == true
+    }
+}
+
+/// Reads `r` to its end on a thread of its own.
+fn drain(mut r: impl std::io::Read + Send + 'static) -> std::thread::JoinHandle<String> {
+    std::thread::spawn(move || {
+        let mut s = String::new();
+        let _ = r.read_to_string(&mut s);
+        s
+    })
+}
+
+/// Runs `cmd` (stdin closed, both outputs captured) to its end, killing it after `kill_after`.
+pub fn run_client(mut cmd: Command, name: &str, kill_after: std::time::Duration) -> ClientRun {
+    use std::process::Stdio;
+    let mut child = cmd
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
+    let out_t = drain(child.stdout.take().expect("stdout"));
+    let err_t = drain(child.stderr.take().expect("stderr"));
+    let until = std::time::Instant::now() + kill_after;
+    let status = loop {
+        if let Some(s) = child.try_wait().expect("wait client") {
+            break Some(s);
+        }
+        if std::time::Instant::now() > until {
+            let _ = child.kill();
+            let _ = child.wait();
+            break None;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    };
+    ClientRun {
+        status,
+        stdout: out_t.join().unwrap_or_default(),
+        stderr: err_t.join().unwrap_or_default(),
+    }
+}
+
+/// Waits until a started sitl prints its `ready` line on `stdout`, then keeps draining it;
+/// `Err` says why not (it ended first, or `timeout` passed), with the tail of its `log`.
+pub fn wait_ready(
+    stdout: std::process::ChildStdout,
+    log: &Path,
+    timeout: std::time::Duration,
+) -> Result<(), String> {
+    use std::io::{BufRead, BufReader};
+    use std::sync::mpsc;
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    let log_tail = || tail(&std::fs::read_to_string(log).unwrap_or_default(), 40);
+    let until = std::time::Instant::now() + timeout;
+    loop {
+        match rx.recv_timeout(std::time::Duration::from_millis(200)) {
+            Ok(line) if line.contains("ready") => break,
+            Ok(_) | Err(mpsc::RecvTimeoutError::Timeout) => {}
+            Err(mpsc::RecvTimeoutError::Disconnected) => {
+                return Err(format!("the sitl ended before `ready`: {}", log_tail()))
+            }
+        }
+        if std::time::Instant::now() > until {
+            return Err(format!("no `ready` within {timeout:?}: {}", log_tail()));
+        }
+    }
+    std::thread::spawn(move || for _ in rx {});
+    Ok(())
+}

@@ -23,14 +23,14 @@
 //! ground-station link sends). Logs of every run (the sitl's and the client's stderr) are
 //! kept under the test's temporary directory.
 
-use std::io::{BufRead, BufReader, Read};
+use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::mpsc;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use cbfly_tests::harness::{cargo_bin, python, tail, workspace_root};
+use cbfly_tests::harness::{cargo_bin, python, run_client, tail, workspace_root};
 use serde_json::Value;
 
 /// How long the sitl may take to print `ready`.
@@ -156,46 +156,6 @@ impl Drop for Sitl {
     }
 }
 
-/// Runs `cmd` until it exits or [`CLIENT_KILL`]; returns its status (None: killed), stdout
-/// and stderr.
-fn run_client(mut cmd: Command, name: &str) -> (Option<ExitStatus>, String, String) {
-    let mut child = cmd
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
-    let mut out = child.stdout.take().expect("stdout");
-    let mut err = child.stderr.take().expect("stderr");
-    let out_t = std::thread::spawn(move || {
-        let mut s = String::new();
-        let _ = out.read_to_string(&mut s);
-        s
-    });
-    let err_t = std::thread::spawn(move || {
-        let mut s = String::new();
-        let _ = err.read_to_string(&mut s);
-        s
-    });
-    let until = Instant::now() + CLIENT_KILL;
-    let status = loop {
-        if let Some(s) = child.try_wait().expect("wait client") {
-            break Some(s);
-        }
-        if Instant::now() > until {
-            let _ = child.kill();
-            let _ = child.wait();
-            break None;
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    };
-    (
-        status,
-        out_t.join().unwrap_or_default(),
-        err_t.join().unwrap_or_default(),
-    )
-}
-
 /// The plant's true horizontal positions (north, east) [m] over the flight, from the
 /// trajectory.csv the sitl wrote on stop (every 10 ms for flights this short).
 fn true_positions_ne(out: &Path) -> Vec<[f64; 2]> {
@@ -253,23 +213,25 @@ fn fly(instance: u16, name: &str, mut client: Command) -> Value {
     let sitl = Sitl::start(instance);
     let out = sitl.out.clone();
     client.current_dir(workspace_root());
-    let (status, stdout, stderr) = run_client(client, name);
-    std::fs::write(log_dir().join(format!("{name}-{instance}.log")), &stderr).ok();
+    let run = run_client(client, name, CLIENT_KILL);
+    std::fs::write(
+        log_dir().join(format!("{name}-{instance}.log")),
+        &run.stderr,
+    )
+    .ok();
     let sitl_log = sitl.stderr();
     let sitl_status = sitl.stop();
-    let mut json = stdout
-        .lines()
-        .rev()
-        .find_map(|l| serde_json::from_str::<Value>(l.trim()).ok())
-        .unwrap_or(Value::Null);
+    let mut json = run.json();
     if json.is_object() {
         add_truth(&mut json, &true_positions_ne(&out));
     }
     assert!(
-        status.is_some_and(|s| s.success()) && json["ok"] == Value::Bool(true),
-        "{name} against sitl instance {instance}: exit {status:?}\nresult: {json}\n\
-         stdout:\n{stdout}\nclient stderr (tail):\n{}\nsitl stderr (tail):\n{sitl_log}",
-        tail(&stderr, 60)
+        run.ok(),
+        "{name} against sitl instance {instance}: exit {:?}\nresult: {json}\n\
+         stdout:\n{}\nclient stderr (tail):\n{}\nsitl stderr (tail):\n{sitl_log}",
+        run.status,
+        run.stdout,
+        tail(&run.stderr, 60)
     );
     eprintln!("{name}: {json}; sitl exit {sitl_status:?}");
     json

@@ -16,14 +16,12 @@
 //! time), so these tests are slow; they run one at a time. Logs are kept under the test's
 //! temporary directory (`mcu_sitl/`).
 
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
-use std::sync::mpsc;
+use std::process::{Child, Command, Stdio};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use cbfly_tests::harness::{python, workspace_root};
+use cbfly_tests::harness::{python, run_client, tail, wait_ready, workspace_root};
 use serde_json::Value;
 
 /// How long the sitl may take to print `ready` (QEMU re-certifies after each parameter the
@@ -48,10 +46,8 @@ fn tmp_dir(tag: &str) -> PathBuf {
     d
 }
 
-fn tail(path: &Path, n: usize) -> String {
-    let s = std::fs::read_to_string(path).unwrap_or_default();
-    let lines: Vec<&str> = s.lines().collect();
-    lines[lines.len().saturating_sub(n)..].join("\n")
+fn log_tail(path: &Path) -> String {
+    tail(&std::fs::read_to_string(path).unwrap_or_default(), 40)
 }
 
 /// The image, built for the MCU (a no-op when up to date).
@@ -107,74 +103,31 @@ impl Sitl {
             log,
             instance,
         };
-        let (tx, rx) = mpsc::channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-                let _ = tx.send(line);
-            }
-        });
-        let until = Instant::now() + READY_TIMEOUT;
-        loop {
-            match rx.recv_timeout(Duration::from_millis(200)) {
-                Ok(line) if line.contains("ready") => break,
-                Ok(_) | Err(mpsc::RecvTimeoutError::Timeout) => {}
-                Err(mpsc::RecvTimeoutError::Disconnected) => panic!(
-                    "cbfly-sim sitl --firmware qemu ended before `ready`: {}",
-                    tail(&sitl.log, 40)
-                ),
-            }
-            assert!(
-                Instant::now() < until,
-                "no `ready` within {READY_TIMEOUT:?}: {}",
-                tail(&sitl.log, 40)
-            );
+        if let Err(e) = wait_ready(stdout, &sitl.log, READY_TIMEOUT) {
+            panic!("cbfly-sim sitl --firmware qemu: {e}");
         }
-        std::thread::spawn(move || for _ in rx {});
         sitl
     }
 
     /// Runs the interop script `name` with `args` against this sitl; returns its JSON line
     /// after asserting that it exited 0 with `"ok": true`.
     fn client(&self, dir: &Path, name: &str, args: &[&std::ffi::OsStr]) -> Value {
-        let log = dir.join(format!("{name}.log"));
-        let mut client = Command::new(python("CBFLY_PYTHON", ".venv"))
-            .arg(workspace_root().join("tests/interop").join(name))
+        let mut cmd = Command::new(python("CBFLY_PYTHON", ".venv"));
+        cmd.arg(workspace_root().join("tests/interop").join(name))
             .args(["--instance", &self.instance.to_string()])
             .args(["--timeout", &CLIENT_TIMEOUT_S.to_string()])
             .args(args)
-            .current_dir(workspace_root())
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(std::fs::File::create(&log).expect("client log"))
-            .spawn()
-            .expect("the client starts");
-        let kill_at = Instant::now() + Duration::from_secs(CLIENT_TIMEOUT_S + 30);
-        let status: Option<ExitStatus> = loop {
-            if let Some(s) = client.try_wait().expect("wait client") {
-                break Some(s);
-            }
-            if Instant::now() > kill_at {
-                let _ = client.kill();
-                let _ = client.wait();
-                break None;
-            }
-            std::thread::sleep(Duration::from_millis(100));
-        };
-        let mut out = String::new();
-        if let Some(mut o) = client.stdout.take() {
-            let _ = std::io::Read::read_to_string(&mut o, &mut out);
-        }
-        let json = out
-            .lines()
-            .rev()
-            .find_map(|l| serde_json::from_str::<Value>(l.trim()).ok())
-            .unwrap_or(Value::Null);
+            .current_dir(workspace_root());
+        let run = run_client(cmd, name, Duration::from_secs(CLIENT_TIMEOUT_S + 30));
+        std::fs::write(dir.join(format!("{name}.log")), &run.stderr).ok();
+        let json = run.json();
         // Every check of the script's header held, by the client's own account.
         assert!(
-            status.is_some_and(|s| s.success()) && json["ok"] == Value::Bool(true),
-            "{name}: exit {status:?}\nresult: {json}\nclient stderr:\n{}\nsitl stderr:\n{}",
-            tail(&log, 40),
-            tail(&self.log, 40)
+            run.ok(),
+            "{name}: exit {:?}\nresult: {json}\nclient stderr:\n{}\nsitl stderr:\n{}",
+            run.status,
+            tail(&run.stderr, 40),
+            log_tail(&self.log)
         );
         eprintln!("{name}: {json}");
         json

@@ -9,13 +9,11 @@
 //! The sitl is `cbfly-sim-under-test`, built by `cargo test` with the test
 //! (`cbfly_tests::cbfly_sim!`, as the interop tests use). Logs are kept under the test's temporary directory (`signing_sitl/`).
 
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use cbfly_tests::harness::{python, workspace_root};
+use cbfly_tests::harness::{self, python, run_client, wait_ready, workspace_root};
 use serde_json::Value;
 
 /// How long the sitl may take to print `ready`.
@@ -81,69 +79,30 @@ fn pymavlink_signing_against_a_signed_sitl() {
         .expect("cbfly-sim sitl starts");
     let stdout = child.stdout.take().expect("stdout");
     let mut sitl = Sitl(child);
-    let (tx, rx) = mpsc::channel();
-    std::thread::spawn(move || {
-        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-            let _ = tx.send(line);
-        }
-    });
-    let until = Instant::now() + READY_TIMEOUT;
-    loop {
-        match rx.recv_timeout(Duration::from_millis(200)) {
-            Ok(line) if line.contains("ready") => break,
-            Ok(_) | Err(mpsc::RecvTimeoutError::Timeout) => {}
-            Err(mpsc::RecvTimeoutError::Disconnected) => panic!(
-                "cbfly-sim sitl ended before `ready`: {}",
-                tail(&sitl_log, 40)
-            ),
-        }
-        assert!(
-            Instant::now() < until,
-            "no `ready` within {READY_TIMEOUT:?}: {}",
-            tail(&sitl_log, 40)
-        );
+    if let Err(e) = wait_ready(stdout, &sitl_log, READY_TIMEOUT) {
+        panic!("cbfly-sim sitl: {e}");
     }
-    std::thread::spawn(move || for _ in rx {});
 
-    let client_log = dir.join("client.log");
-    let mut client = Command::new(python("CBFLY_PYTHON", ".venv"))
-        .arg(workspace_root().join("tests/interop/signing.py"))
+    let mut cmd = Command::new(python("CBFLY_PYTHON", ".venv"));
+    cmd.arg(workspace_root().join("tests/interop/signing.py"))
         .args(["--instance", &INSTANCE.to_string()])
         .args(["--timeout", &CLIENT_TIMEOUT_S.to_string()])
         .arg("--key-file")
         .arg(&key)
-        .current_dir(workspace_root())
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(std::fs::File::create(&client_log).expect("client log"))
-        .spawn()
-        .expect("the client starts");
-    let kill_at = Instant::now() + Duration::from_secs(CLIENT_TIMEOUT_S + 30);
-    let status = loop {
-        if let Some(s) = client.try_wait().expect("wait client") {
-            break Some(s);
-        }
-        if Instant::now() > kill_at {
-            let _ = client.kill();
-            let _ = client.wait();
-            break None;
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    };
-    let mut out = String::new();
-    if let Some(mut o) = client.stdout.take() {
-        let _ = std::io::Read::read_to_string(&mut o, &mut out);
-    }
-    let json = out
-        .lines()
-        .rev()
-        .find_map(|l| serde_json::from_str::<Value>(l.trim()).ok())
-        .unwrap_or(Value::Null);
+        .current_dir(workspace_root());
+    let run = run_client(
+        cmd,
+        "signing.py",
+        Duration::from_secs(CLIENT_TIMEOUT_S + 30),
+    );
+    std::fs::write(dir.join("client.log"), &run.stderr).ok();
+    let json = run.json();
     // Every check of the module header held, by the client's own account.
     assert!(
-        status.is_some_and(|s| s.success()) && json["ok"] == Value::Bool(true),
-        "signing.py: exit {status:?}\nresult: {json}\nclient stderr:\n{}\nsitl stderr:\n{}",
-        tail(&client_log, 40),
+        run.ok(),
+        "signing.py: exit {:?}\nresult: {json}\nclient stderr:\n{}\nsitl stderr:\n{}",
+        run.status,
+        harness::tail(&run.stderr, 40),
         tail(&sitl_log, 40)
     );
     eprintln!("signing.py: {json}");
