@@ -432,7 +432,15 @@ impl Mcu {
         }
         self.autopilot.poll(now_us, &mut self.out);
         self.autopilot.drain_events(LinkKind::Sim, &mut self.out);
-        if self.parser.pending() > 0 && now_us.saturating_sub(self.last_rx_us) >= STALE_FRAME_US {
+        // Bytes that arrived while this pass was busy (a tick, the client links) are no idle
+        // line: read them first, so that only a frame the line really left incomplete is
+        // dropped.
+        let late = self.drain(uart, clock);
+        let now_us = clock.now_us();
+        if !late
+            && self.parser.pending() > 0
+            && now_us.saturating_sub(self.last_rx_us) >= STALE_FRAME_US
+        {
             let Self {
                 autopilot,
                 parser,

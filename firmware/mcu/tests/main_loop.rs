@@ -464,3 +464,83 @@ fn with_a_calendar_the_signing_timestamps_start_from_it() {
     let want = (boot_s - 1_420_070_400) * 100_000 + 250_000;
     assert_eq!(f.trailer().expect("signed").timestamp, want);
 }
+
+/// A clock that moves on `step_us` at every reading (a slow pass), shared with the UART.
+struct SlowClock {
+    t_us: std::rc::Rc<Cell<u64>>,
+    step_us: u64,
+}
+
+impl Clock for SlowClock {
+    fn now_us(&self) -> u64 {
+        let t = self.t_us.get();
+        self.t_us.set(t + self.step_us);
+        t
+    }
+}
+
+/// A UART whose bytes arrive at given times of the shared clock.
+struct TimedUart {
+    t_us: std::rc::Rc<Cell<u64>>,
+    rx: VecDeque<(u64, u8)>,
+    tx: Vec<u8>,
+}
+
+impl Uart for TimedUart {
+    fn read(&mut self, buf: &mut [u8]) -> usize {
+        let mut n = 0;
+        while n < buf.len()
+            && self
+                .rx
+                .front()
+                .is_some_and(|&(at, _)| at <= self.t_us.get())
+        {
+            buf[n] = self.rx.pop_front().unwrap().1;
+            n += 1;
+        }
+        n
+    }
+    fn write(&mut self, bytes: &[u8]) -> usize {
+        self.tx.extend_from_slice(bytes);
+        bytes.len()
+    }
+    fn rx_dropped(&self) -> u32 {
+        0
+    }
+}
+
+#[test]
+fn a_frame_whose_rest_arrived_during_a_slow_pass_is_not_dropped_as_stale() {
+    let t_us = std::rc::Rc::new(Cell::new(0));
+    // Every clock reading takes 3 ms: a pass outlasts the 5-ms idle limit.
+    let clock = SlowClock {
+        t_us: t_us.clone(),
+        step_us: 3_000,
+    };
+    let frame = to_bytes(&read_request("CBF_DELTA"));
+    // The first 10 bytes at once, the rest 4 ms later, while the pass is busy.
+    let rx = frame
+        .iter()
+        .enumerate()
+        .map(|(i, &b)| (if i < 10 { 0 } else { 4_000 }, b))
+        .collect();
+    let mut uart = TimedUart {
+        t_us,
+        rx,
+        tx: Vec::new(),
+    };
+    let mut mcu = Mcu::new(Timing::Lockstep);
+    let mut ticks = MockTicks::default();
+    for _ in 0..4 {
+        mcu.poll(&mut uart, &clock, &mut ticks);
+    }
+    // The frame was whole: answered, and nothing counted as malformed.
+    assert_eq!(mcu.link_stats().errors(), 0);
+    assert_eq!(
+        param_values(&uart.tx)
+            .iter()
+            .filter(|v| v.param_id == param_id("CBF_DELTA"))
+            .count(),
+        1
+    );
+}
