@@ -1,13 +1,15 @@
 //! Offboard clients fly the firmware on the emulated microcontroller: `cbfly-sim sitl
 //! --firmware qemu` (the Cortex-M4F image on QEMU's mps2-an386, its simulator link on UART0,
 //! its offboard API and ground-station links on UART1 and UART2, bridged to PX4's UDP ports of
-//! the instance) against unchanged pymavlink scripts:
+//! the instance) against the interop scripts, the pymavlink ones unchanged from the host
+//! firmware's tests:
 //!
 //! - `pymavlink_gcs_startup.py` (MAVProxy's and QGroundControl's start-up: AUTOPILOT_VERSION,
 //!   the full parameter list, mission/fence/rally downloads) and `pymavlink_params.py` (a set
 //!   and a refused one) on the ground-station link, then `mcu_takeoff.py` on the offboard API
-//!   link (health, home, arm, take-off, a climb), all against one sitl; the climb is then
-//!   checked on the plant's true state (summary.json);
+//!   link (health, home, arm, take-off, a climb), then `mcu_mavsdk4.py` (MAVSDK 4 finds the
+//!   autopilot, reads the parameter set before, sees health and the armed state), all against
+//!   one sitl; the climb is then checked on the plant's true state (summary.json);
 //! - `signing.py --shared-link` against a sitl started with `--signing-key`: the image verifies
 //!   and signs on its client UARTs.
 //!
@@ -164,13 +166,14 @@ impl Drop for Sitl {
 }
 
 #[test]
-fn pymavlink_clients_set_up_and_take_off_with_the_mcu_on_qemu() {
+fn pymavlink_and_mavsdk_set_up_and_take_off_with_the_mcu_on_qemu() {
     let _one = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
     let dir = tmp_dir("clients");
     let sitl = Sitl::start(&dir, 41, &[]);
     let startup = sitl.client(&dir, "pymavlink_gcs_startup.py", &[]);
     let params = sitl.client(&dir, "pymavlink_params.py", &[]);
     let takeoff = sitl.client(&dir, "mcu_takeoff.py", &[]);
+    sitl.client(&dir, "mcu_mavsdk4.py", &[]);
     sitl.stop();
     // The full parameter list came over the ground-station UART, and the set was echoed.
     let p = &startup["params"];
