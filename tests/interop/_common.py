@@ -436,3 +436,32 @@ class Link:
         self.command_ok(self.mav_mod.MAV_CMD_NAV_LAND, (nan,) * 7)
         self.setpoint = None
         self.wait_state("the disarm after landing", lambda: not self.armed(), timeout)
+
+
+# ------------------------------------------------------------------------------------------
+# MAVSDK 4 (the native binding)
+
+def poll(what, pred, timeout, deadline, every=0.05):
+    """Waits until pred() is truthy, or raises TimeoutError after `timeout` s (or at
+    `deadline`)."""
+    until = min(time.monotonic() + timeout, deadline)
+    while not pred():
+        if time.monotonic() > until:
+            raise TimeoutError(f"timed out waiting for {what}")
+        time.sleep(every)
+
+
+def mavsdk4_autopilot(args, deadline):
+    """A MAVSDK 4 instance (as a ground station) listening on the offboard/API link of
+    instance `args.instance` (udpin 14540+N), and the autopilot it found there."""
+    from mavsdk import ComponentType, Configuration, Mavsdk
+    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    url = f"udpin://0.0.0.0:{OFFBOARD_PORT + args.instance}"
+    r = sdk.add_any_connection(url)
+    log("add_any_connection", url, r)
+    system = None
+    while system is None:
+        if time.monotonic() > deadline:
+            raise TimeoutError("no autopilot")
+        system = sdk.first_autopilot(3.0)
+    return sdk, system

@@ -21,7 +21,6 @@ def main():
     fence = None
     try:
         import mavsdk
-        from mavsdk import ComponentType, Configuration, Mavsdk
         from mavsdk.plugins.action import Action
         from mavsdk.plugins.geofence import Circle, FenceType, Geofence, GeofenceData, Point
         from mavsdk.plugins.offboard import Offboard, PositionNedYaw, VelocityNedYaw
@@ -29,21 +28,9 @@ def main():
         result["mavsdk_version"] = mavsdk.__version__
 
         def poll(what, pred, timeout):
-            until = min(time.monotonic() + timeout, deadline)
-            while not pred():
-                if time.monotonic() > until:
-                    raise TimeoutError(f"timed out waiting for {what}")
-                time.sleep(0.05)
+            c.poll(what, pred, timeout, deadline)
 
-        sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-        url = f"udpin://0.0.0.0:{c.OFFBOARD_PORT + args.instance}"
-        r = sdk.add_any_connection(url)
-        c.log("add_any_connection", url, r)
-        system = None
-        while system is None:
-            if time.monotonic() > deadline:
-                raise TimeoutError("no autopilot")
-            system = sdk.first_autopilot(3.0)
+        sdk, system = c.mavsdk4_autopilot(args, deadline)
         c.log("autopilot found, type", system.autopilot_type())
         telemetry, action = Telemetry(system), Action(system)
         geofence, offboard = Geofence(system), Offboard(system)

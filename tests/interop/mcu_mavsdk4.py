@@ -19,26 +19,15 @@ def main():
     result = {"client": "mavsdk4-mcu", "instance": args.instance, "ok": False}
     try:
         import mavsdk
-        from mavsdk import ComponentType, Configuration, Mavsdk
         from mavsdk.plugins.param import Param
         from mavsdk.plugins.telemetry import Telemetry
         result["mavsdk_version"] = mavsdk.__version__
 
         def poll(what, pred, timeout):
-            until = min(time.monotonic() + timeout, deadline)
-            while not pred():
-                if time.monotonic() > until:
-                    raise TimeoutError(f"timed out waiting for {what}")
-                time.sleep(0.1)
+            c.poll(what, pred, timeout, deadline, every=0.1)
 
         t0 = time.monotonic()
-        sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-        sdk.add_any_connection(f"udpin://0.0.0.0:{c.OFFBOARD_PORT + args.instance}")
-        system = None
-        while system is None:
-            if time.monotonic() > deadline:
-                raise TimeoutError("no autopilot")
-            system = sdk.first_autopilot(3.0)
+        _sdk, system = c.mavsdk4_autopilot(args, deadline)
         result["autopilot_s"] = time.monotonic() - t0
         telemetry, param = Telemetry(system), Param(system)
         result["MIS_TAKEOFF_ALT"] = param.get_param_float("MIS_TAKEOFF_ALT")

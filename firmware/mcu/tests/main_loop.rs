@@ -220,6 +220,17 @@ fn to_bytes<M: Message>(m: &M) -> Vec<u8> {
     frame[..n].to_vec()
 }
 
+/// PARAM_SET COM_STATE_LOSS = `value` (REAL32).
+fn set_state_loss(value: f32) -> ParamSet {
+    ParamSet {
+        param_value: value,
+        target_system: 1,
+        target_component: 1,
+        param_id: param_id("COM_STATE_LOSS"),
+        param_type: 9,
+    }
+}
+
 fn param_values(bytes: &[u8]) -> Vec<ParamValue> {
     frames(bytes)
         .iter()
@@ -254,13 +265,7 @@ fn the_parameter_protocol_answers_on_the_link() {
         .all(|v| usize::from(v.param_count) == params::COUNT));
     uart.tx.clear();
     // A valid value is taken and echoed; one out of its range is refused, echoing the old.
-    let set = |value: f32| ParamSet {
-        param_value: value,
-        target_system: 1,
-        target_component: 1,
-        param_id: param_id("COM_STATE_LOSS"),
-        param_type: 9,
-    };
+    let set = set_state_loss;
     uart.rx.extend(to_bytes(&set(0.7)));
     uart.rx.extend(to_bytes(&set(1e9)));
     for _ in 0..10 {
@@ -389,13 +394,7 @@ fn with_a_key_the_client_links_take_only_signed_frames_and_sign_what_they_send()
     mcu.set_signing_key(Some(key));
     let mut uarts = [MockUart::new(64), MockUart::new(64), MockUart::new(64)];
     let clock = MockClock(Cell::new(0));
-    let set = |value: f32| ParamSet {
-        param_value: value,
-        target_system: 1,
-        target_component: 1,
-        param_id: param_id("COM_STATE_LOSS"),
-        param_type: 9,
-    };
+    let set = set_state_loss;
     let before = mcu.autopilot().params().get(params::Id::COM_STATE_LOSS);
     // Unsigned, and signed with another key: neither applied nor echoed.
     uarts[1].rx.extend(to_bytes(&set(0.6)));
