@@ -281,8 +281,10 @@ pub struct Autopilot {
     pub(crate) stats: AutopilotStats,
     /// The link the fence upload in progress came on (where its retries go).
     fence_link: LinkKind,
-    /// When each link (sim, API, GCS) was last sent the whole parameter list (monotonic µs).
+    /// When each link (sim, API, GCS) last started the whole parameter list (monotonic µs).
     param_list_at_us: [Option<u64>; 3],
+    /// Each link's parameter list under way: the next index to send.
+    pub(crate) param_list_next: [Option<usize>; 3],
     tick_due: Option<u64>,
     /// The last tick ran in lockstep (its clock is the simulator's).
     lockstep: bool,
@@ -428,7 +430,7 @@ pub(crate) fn build_flight(
     Ok((flight, reference))
 }
 
-fn link_index(link: LinkKind) -> usize {
+pub(crate) fn link_index(link: LinkKind) -> usize {
     match link {
         LinkKind::Sim => 0,
         LinkKind::Api => 1,
@@ -463,6 +465,7 @@ impl Autopilot {
             stats: AutopilotStats::default(),
             fence_link: LinkKind::Sim,
             param_list_at_us: [None; 3],
+            param_list_next: [None; 3],
             tick_due: None,
             lockstep: false,
             sim_paused: false,
@@ -732,7 +735,7 @@ impl Autopilot {
                                 self.stats.param_lists_dropped.saturating_add(1);
                         } else {
                             *last = Some(mono_us);
-                            self.param_list(out);
+                            self.start_param_list(link, out);
                         }
                     }
                 }
@@ -841,14 +844,15 @@ impl Autopilot {
         }
     }
 
-    /// Time-driven protocol work at monotonic `now_us`: mission retries, state loss, and the
-    /// pre-arm check when the configuration changed.
+    /// Time-driven protocol work at monotonic `now_us`: mission retries, the rest of a
+    /// parameter list, state loss, and the pre-arm check when the configuration changed.
     /// (The retries of a fence upload that came on a client link go to that link:
     /// [`Self::poll_link`].)
     pub fn poll(&mut self, now_us: u64, out: &mut Outbox) {
         if self.fence_link == LinkKind::Sim {
             self.fence.poll(now_us, out);
         }
+        self.continue_param_list(LinkKind::Sim, out);
         self.check_state_loss(now_us);
         if self.prearm_dirty {
             self.prearm_dirty = false;
@@ -857,10 +861,14 @@ impl Autopilot {
     }
 
     /// The time-driven protocol work of client link `link` at monotonic `now_us`: the
-    /// retries (and the cancellation) of a fence upload that came on it.
+    /// retries (and the cancellation) of a fence upload that came on it, and the rest of its
+    /// parameter list.
     pub fn poll_link(&mut self, link: LinkKind, now_us: u64, out: &mut Outbox) {
         if link.is_client() && self.fence_link == link {
             self.fence.poll(now_us, out);
+        }
+        if link.is_client() {
+            self.continue_param_list(link, out);
         }
     }
 

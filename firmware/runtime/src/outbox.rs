@@ -18,8 +18,16 @@ pub const SYSTEM_ID: u8 = 1;
 /// The firmware's component id (MAV_COMP_ID_AUTOPILOT1).
 pub const COMPONENT_ID: u8 = 1;
 
-/// Room for one tick's traffic, or a full parameter list.
+/// Room for one tick's traffic and a burst of replies. On the host 8 KiB, which holds a
+/// whole datagram's worth of answers; on a microcontroller (`target_os = "none"`), where RAM
+/// is the scarce part and every link has its own outbox, 2 KiB. A parameter list never
+/// needs more than half of it: it is sent as room frees up
+/// ([`crate::param_protocol`]).
+#[cfg(not(target_os = "none"))]
 pub const OUTBOX_BYTES: usize = 8192;
+/// Room for one tick's traffic and a burst of replies (see the host's value).
+#[cfg(target_os = "none")]
+pub const OUTBOX_BYTES: usize = 2048;
 
 /// A link's pending frames.
 #[derive(Debug, Clone, Default)]
@@ -136,6 +144,11 @@ impl Outbox {
         let len = self.buf.len();
         self.buf.copy_within(n..len, 0);
         self.buf.truncate(len - n);
+    }
+
+    /// The number of bytes queued.
+    pub fn len(&self) -> usize {
+        self.buf.len()
     }
 
     /// Whether nothing is queued.

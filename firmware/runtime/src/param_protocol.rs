@@ -16,10 +16,19 @@ use cbfly_link::consts::mav_severity as severity;
 use cbfly_link::messages::{ParamRequestRead, ParamSet, ParamValue};
 use cbfly_link::Frame;
 
-use crate::autopilot::Autopilot;
+use cbfly_link::MAX_FRAME_LEN;
+
+use crate::autopilot::{link_index, Autopilot};
 use crate::flight::ConfigError;
-use crate::outbox::Outbox;
+use crate::outbox::{Outbox, OUTBOX_BYTES};
 use crate::params::{self, Params, SetError};
+use crate::streams::LinkKind;
+
+/// The part of a link's outbox a parameter list may fill \[bytes\]: the rest stays free for
+/// the tick's traffic and the other replies. A list that does not fit (about 3.2 KB
+/// unsigned, 4.3 KB signed) goes out over several passes of the loop, as room frees up, the
+/// way PX4 paces its list to the link.
+pub const PARAM_LIST_SHARE_BYTES: usize = OUTBOX_BYTES / 2;
 
 /// Why a parameter set was refused.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -109,9 +118,27 @@ impl Autopilot {
         });
     }
 
-    pub(crate) fn param_list(&self, out: &mut Outbox) {
-        for i in 0..params::COUNT {
+    /// Starts the whole parameter list on `link` (from index 0, again if one was under way)
+    /// and sends what fits now.
+    pub(crate) fn start_param_list(&mut self, link: LinkKind, out: &mut Outbox) {
+        self.param_list_next[link_index(link)] = Some(0);
+        self.continue_param_list(link, out);
+    }
+
+    /// Sends the next parameters of the list under way on `link` while the outbox stays
+    /// within [`PARAM_LIST_SHARE_BYTES`]; the rest follows on later calls, in index order.
+    pub(crate) fn continue_param_list(&mut self, link: LinkKind, out: &mut Outbox) {
+        let k = link_index(link);
+        while let Some(i) = self.param_list_next[k] {
+            if i >= params::COUNT {
+                self.param_list_next[k] = None;
+                break;
+            }
+            if out.len() + MAX_FRAME_LEN > PARAM_LIST_SHARE_BYTES {
+                break;
+            }
             self.param_value(i, out);
+            self.param_list_next[k] = Some(i + 1);
         }
     }
 

@@ -175,6 +175,43 @@ fn the_parameter_list_is_complete_and_typed() {
 }
 
 #[test]
+fn a_list_larger_than_its_share_of_the_outbox_is_paced_and_complete() {
+    use cbfly_link::signing::SecretKey;
+    use cbfly_runtime::param_protocol::PARAM_LIST_SHARE_BYTES;
+    let mut ap = Autopilot::new();
+    let list = ParamRequestList {
+        target_system: 1,
+        target_component: 1,
+    };
+    // Signed, the list (86 frames of 50 bytes) is larger than its share.
+    let mut out = Outbox::default();
+    out.set_key(Some(SecretKey::new([7; 32])), 2);
+    ap.handle(&frame(&list), LinkKind::Gcs, 0, &mut out);
+    let mut indices = Vec::new();
+    let mut passes = 0;
+    loop {
+        // No pass queues more than the list's share.
+        assert!(out.len() <= PARAM_LIST_SHARE_BYTES, "{}", out.len());
+        let got: Vec<u16> = frames(&out)
+            .iter()
+            .filter_map(|f| f.decode::<ParamValue>())
+            .map(|v| v.param_index)
+            .collect();
+        if got.is_empty() {
+            break;
+        }
+        indices.extend(got);
+        out.clear();
+        passes += 1;
+        ap.poll_link(LinkKind::Gcs, 1_000 * passes, &mut out);
+    }
+    // It took more than one pass, and every index came once, in order.
+    assert!(passes > 1, "{passes}");
+    assert_eq!(indices, (0..params::COUNT as u16).collect::<Vec<_>>());
+    assert_eq!(out.dropped(), 0);
+}
+
+#[test]
 fn client_links_drop_simulator_frames() {
     let mut ap = Autopilot::new();
     send(&mut ap, LinkKind::Api, &odometry());

@@ -78,19 +78,19 @@ pub struct Port<const RX_N: usize, const TX_N: usize> {
 /// UART0's rings: a tick's simulator traffic with 32 obstacle reports (about 1.6 KB) fits the
 /// receive ring.
 static SIM_RX: ByteRing<2048> = ByteRing::new();
-static SIM_TX: ByteRing<1024> = ByteRing::new();
+static SIM_TX: ByteRing<512> = ByteRing::new();
 /// UART1's and UART2's: clients send little (setpoints, commands, parameters).
 static API_RX: ByteRing<512> = ByteRing::new();
-static API_TX: ByteRing<1024> = ByteRing::new();
+static API_TX: ByteRing<512> = ByteRing::new();
 static GCS_RX: ByteRing<512> = ByteRing::new();
-static GCS_TX: ByteRing<1024> = ByteRing::new();
+static GCS_TX: ByteRing<512> = ByteRing::new();
 
 /// UART0, the simulator link.
-pub static SIM: Port<2048, 1024> = Port::new(0x4000_4000, 0, &SIM_RX, &SIM_TX);
+pub static SIM: Port<2048, 512> = Port::new(0x4000_4000, 0, &SIM_RX, &SIM_TX);
 /// UART1, the offboard API link.
-pub static API: Port<512, 1024> = Port::new(0x4000_5000, 2, &API_RX, &API_TX);
+pub static API: Port<512, 512> = Port::new(0x4000_5000, 2, &API_RX, &API_TX);
 /// UART2, the ground-station link.
-pub static GCS: Port<512, 1024> = Port::new(0x4000_6000, 4, &GCS_RX, &GCS_TX);
+pub static GCS: Port<512, 512> = Port::new(0x4000_6000, 4, &GCS_RX, &GCS_TX);
 
 /// An interrupt line of the board.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -252,9 +252,9 @@ pub struct BoardUart<const RX_N: usize, const TX_N: usize> {
 }
 
 /// The simulator link's UART (UART0).
-pub type SimUart = BoardUart<2048, 1024>;
+pub type SimUart = BoardUart<2048, 512>;
 /// A client link's UART (UART1, UART2).
-pub type ClientUart = BoardUart<512, 1024>;
+pub type ClientUart = BoardUart<512, 512>;
 
 /// The board, taken at boot.
 pub struct Board {
